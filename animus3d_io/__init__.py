@@ -1,0 +1,43 @@
+"""animus3d_io: animated 3D Gaussian-splat assets in PLY, USD and glTF, without torch.
+
+>>> import animus3d_io
+>>> asset = animus3d_io.load("walk.usda")          # doctest: +SKIP
+>>> animus3d_io.save(asset, "walk.glb")           # doctest: +SKIP
+"""
+
+from .api import load, save
+from .asset import Metadata, SplatAsset
+from .errors import (
+    Animus3DError,
+    FormatError,
+    MissingDependencyError,
+    Problem,
+    UnknownFormatError,
+    ValidationError,
+)
+from .frame import CoordinateFrame
+from .motion import BakedMotion, Motion
+from .splats import Splats
+from .validate import QUAT_NORM_TOLERANCE, validate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Animus3DError",
+    "BakedMotion",
+    "CoordinateFrame",
+    "FormatError",
+    "Metadata",
+    "MissingDependencyError",
+    "Motion",
+    "Problem",
+    "QUAT_NORM_TOLERANCE",
+    "SplatAsset",
+    "Splats",
+    "UnknownFormatError",
+    "ValidationError",
+    "load",
+    "save",
+    "validate",
+    "__version__",
+]

@@ -1,0 +1,110 @@
+"""Exceptions raised by animus3d_io.
+
+Every error that concerns a file carries *where*: the file, the element or attribute, the index
+and the offending value, so that a user can find the problem without a debugger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+class Animus3DError(Exception):
+    """Base class of every error this library raises on purpose."""
+
+
+def _fmt_value(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+class FormatError(Animus3DError, ValueError):
+    """A file that cannot be read (or an asset that cannot be written) as its format demands.
+
+    The message reads like ``walk.ply: element 'vertex': row 12: property 'x': value nan: not finite``.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str | Path | None = None,
+        element: str | None = None,
+        index: int | None = None,
+        attribute: str | None = None,
+        value: Any = None,
+        has_value: bool = False,
+    ) -> None:
+        self.path = None if path is None else str(path)
+        self.element = element
+        self.index = index
+        self.attribute = attribute
+        self.value = value
+        self.reason = message
+        parts = []
+        if self.path is not None:
+            parts.append(self.path)
+        if element is not None:
+            parts.append(f"element {element!r}")
+        if index is not None:
+            parts.append(f"row {index}")
+        if attribute is not None:
+            parts.append(f"property {attribute!r}")
+        if has_value or value is not None:
+            parts.append(f"value {_fmt_value(value)}")
+        parts.append(message)
+        super().__init__(": ".join(parts))
+
+
+class NotMyFormat(Animus3DError):
+    """Raised by a reader's sniffing code to say "this file is not mine" (never a real failure)."""
+
+
+class UnknownFormatError(Animus3DError, ValueError):
+    """No format in the table matches the file's bytes, its suffix or the requested name."""
+
+
+class MissingDependencyError(Animus3DError, ImportError):
+    """A format's library is not installed; the message names the pip extra that brings it."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One located finding of :func:`animus3d_io.validate`.
+
+    Attributes:
+        attribute: dotted name, e.g. ``"splats.quats"`` or ``"motion.offsets"``.
+        index: the first offending index (a splat index, a frame index, or a tuple of both), or None.
+        value: the offending value (a scalar or a short list), or None.
+        message: what is wrong, as a sentence fragment.
+        count: how many entries share this problem (the index is the first of them).
+        severity: ``"error"`` or ``"warning"``.
+    """
+
+    attribute: str
+    index: Any
+    value: Any
+    message: str
+    count: int = 1
+    severity: str = "error"
+
+    def __str__(self) -> str:
+        where = self.attribute
+        if self.index is not None:
+            where += f"[{self.index}]"
+        more = f" ({self.count} entries in all)" if self.count > 1 else ""
+        val = "" if self.value is None else f": value {_fmt_value(self.value)}"
+        return f"{self.severity}: {where}{val}: {self.message}{more}"
+
+
+class ValidationError(Animus3DError, ValueError):
+    """An asset failed :func:`animus3d_io.validate`; ``problems`` lists every located finding."""
+
+    def __init__(self, problems: list[Problem], source: str | None = None) -> None:
+        self.problems = list(problems)
+        self.source = source
+        head = f"{source}: " if source else ""
+        lines = [f"{head}{len(self.problems)} problem(s) found:"] + [f"  {p}" for p in self.problems]
+        super().__init__("\n".join(lines))

@@ -65,7 +65,8 @@ FORMATS: tuple[FormatEntry, ...] = (
                 "animus3d_io.formats.ply_sequence", magic=(b"{",), directory=True,
                 requires=("plyfile", "jsonschema"), extra="ply"),
     FormatEntry("usd", "OpenUSD ParticleField3DGaussianSplat with time samples", (".usda", ".usdc", ".usdz", ".usd"),
-                "animus3d_io.formats.usd", magic=(b"#usda", b"PXR-USDC", b"PK\x03\x04"), requires=("pxr",), extra="usd"),
+                "animus3d_io.formats.usd", magic=(b"#usda", b"PXR-USDC", b"PK\x03\x04"),
+                requires=("pxr",), extra="usd"),
     FormatEntry("gltf", "glTF 2.0 / GLB with KHR_gaussian_splatting", (".glb", ".gltf"),
                 "animus3d_io.formats.gltf", magic=(b"glTF", b"{"), requires=(), extra="gltf"),
 )

@@ -15,12 +15,13 @@ QUAT_NORM_TOLERANCE = 1e-3
 
 
 def _first(mask: np.ndarray, values: np.ndarray, attribute: str, message: str) -> list[Problem]:
-    """One Problem for the first True entry of ``mask``, with the total count."""
+    """One Problem for the first row (first axis) where ``mask`` holds, with the count of such rows."""
+    if mask.ndim > 1:
+        mask = mask.reshape(mask.shape[0], -1).any(axis=1)
     if not mask.any():
         return []
-    idx = np.argwhere(mask)[0]
-    index = int(idx[0]) if idx.size == 1 else tuple(int(i) for i in idx)
-    row = values[tuple(idx[: max(1, mask.ndim)])]
+    index = int(np.argmax(mask))
+    row = values[index]
     value = row.tolist() if isinstance(row, np.ndarray) else float(row)
     return [Problem(attribute, index, value, message, count=int(mask.sum()))]
 
@@ -39,8 +40,6 @@ def _finite(attribute: str, array: np.ndarray) -> list[Problem]:
     if not np.issubdtype(array.dtype, np.floating):
         return []
     bad = ~np.isfinite(array)
-    if bad.ndim > 1:
-        bad = bad.reshape(bad.shape[0], -1).any(axis=1) if bad.ndim == 2 else bad.any(axis=-1)
     return _first(bad, array, attribute, "not finite (NaN or Inf)")
 
 
@@ -104,7 +103,7 @@ def _motion_checks(m: BakedMotion, n: int) -> list[Problem]:
             out.append(Problem(p.attribute, divmod(p.index, n), p.value, p.message, p.count))
     if m.scales is not None:
         for p in _first(m.scales.reshape(-1, 3) < 0, m.scales.reshape(-1, 3), "motion.scales", "σ must be ≥ 0"):
-            out.append(Problem(p.attribute, divmod(p.index[0], n), p.value, p.message, p.count))
+            out.append(Problem(p.attribute, divmod(p.index, n), p.value, p.message, p.count))
     if m.opacities is not None:
         for p in _opacity_checks("motion.opacities", m.opacities.reshape(-1)):
             out.append(Problem(p.attribute, divmod(p.index, n), p.value, p.message, p.count))

@@ -1,0 +1,1 @@
+"""The ``animus3d`` command."""

@@ -1,0 +1,46 @@
+"""``animus3d validate FILE``: exit 0 when valid, 1 with located messages otherwise."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..api import load
+from ..errors import FormatError, Problem
+from ..registry import by_name, detect_for_reading
+from ..validate import validate
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, help="a file or PLY-sequence folder")
+    parser.add_argument("--format", help="skip detection and read as this format")
+    parser.add_argument("--warnings-as-errors", action="store_true", help="fail on warnings too")
+
+
+def check_file(path: Path, format: str | None = None) -> list[Problem]:
+    """Every problem in a file: the format's own checks, then the asset's semantic checks."""
+    entry = by_name(format) if format else detect_for_reading(path)
+    module = entry.load_module()
+    problems: list[Problem] = []
+    file_check = getattr(module, "validate_file", None)
+    if file_check is not None:
+        problems += list(file_check(path))
+    if any(p.severity == "error" for p in problems):
+        return problems
+    try:
+        asset = load(path, format=entry.name)
+    except FormatError as exc:
+        return problems + [Problem(exc.attribute or exc.element or "file", exc.index, exc.value, exc.reason)]
+    return problems + validate(asset)
+
+
+def run(args: argparse.Namespace) -> int:
+    problems = check_file(args.file, args.format)
+    errors = [p for p in problems if p.severity == "error"]
+    warnings = [p for p in problems if p.severity != "error"]
+    for p in problems:
+        print(f"{args.file}: {p}")
+    failed = bool(errors) or (args.warnings_as_errors and bool(warnings))
+    verdict = "INVALID" if failed else "valid"
+    print(f"{args.file}: {verdict} ({len(errors)} error(s), {len(warnings)} warning(s))")
+    return 1 if failed else 0

@@ -123,16 +123,17 @@ class SplatAsset:
         """The metadata's time range, else the baked motion's, else None."""
         if self.metadata.time_range is not None:
             return self.metadata.time_range
-        if isinstance(self.motion, BakedMotion):
-            return self.motion.time_range
+        if self.motion is not None:
+            return getattr(self.motion, "time_range", None)
         return None
 
     def splats_at(self, t: float) -> Splats:
         """The splats at time ``t`` seconds (the canonical splats when static)."""
         if self.motion is None:
             return self.splats
-        baked = self.baked_motion()
-        return baked.sample(t, self.splats)
+        if not isinstance(self.motion, BakedMotion) and hasattr(self.motion, "sample"):
+            return self.motion.sample(t, self.splats)  # a field evaluates exactly
+        return self.baked_motion().sample(t, self.splats)
 
     def validate(self) -> None:
         """Raise :class:`~animus3d_io.errors.ValidationError` listing every problem found."""

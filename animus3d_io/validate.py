@@ -16,6 +16,8 @@ QUAT_NORM_TOLERANCE = 1e-3
 
 def _first(mask: np.ndarray, values: np.ndarray, attribute: str, message: str) -> list[Problem]:
     """One Problem for the first row (first axis) where ``mask`` holds, with the count of such rows."""
+    if mask.size == 0:
+        return []
     if mask.ndim > 1:
         mask = mask.reshape(mask.shape[0], -1).any(axis=1)
     if not mask.any():
@@ -108,6 +110,10 @@ def _motion_checks(m: BakedMotion, n: int) -> list[Problem]:
         for p in _opacity_checks("motion.opacities", m.opacities.reshape(-1)):
             out.append(Problem(p.attribute, divmod(p.index, n), p.value, p.message, p.count))
     return out
+
+
+motion_problems = _motion_checks
+"""Public name of the baked-motion checks: ``motion_problems(motion, n) -> list[Problem]``."""
 
 
 def validate(asset: SplatAsset | Splats) -> list[Problem]:

@@ -1,0 +1,37 @@
+"""Neural motion fields: a multi-resolution HexPlane with MLP decoders, evaluated in numpy.
+
+A :class:`MotionField` is a frozen :class:`MotionFieldConfig` plus named float32 arrays; a
+:class:`FieldMotion` puts one in ``SplatAsset.motion`` (the field is authoritative, baked frames
+are a cache). :func:`evaluate` gives per-splat offsets at any time, :func:`bake` frames at any
+rate, :func:`save_field` / :func:`load_field` store a field as ``.safetensors`` + JSON.
+The same field is trained by ``animus3d_train.motion_field.TorchMotionField``.
+See ``docs/motion_field.md``.
+"""
+
+from .bake import bake, bake_field, bake_times, rebake
+from .config import HEAD_KINDS, PLANES, GridConfig, HeadConfig, MLPConfig, MotionFieldConfig, bounds_for
+from .evaluate import FieldOffsets, apply_offsets, evaluate, evaluate_many
+from .model import FieldMotion, MotionField
+from .storage import load_field, save_field
+
+__all__ = [
+    "HEAD_KINDS",
+    "PLANES",
+    "FieldMotion",
+    "FieldOffsets",
+    "GridConfig",
+    "HeadConfig",
+    "MLPConfig",
+    "MotionField",
+    "MotionFieldConfig",
+    "apply_offsets",
+    "bake",
+    "bake_field",
+    "bake_times",
+    "bounds_for",
+    "evaluate",
+    "evaluate_many",
+    "load_field",
+    "rebake",
+    "save_field",
+]

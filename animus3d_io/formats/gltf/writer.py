@@ -1,0 +1,317 @@
+"""Writes a :class:`~animus3d_io.asset.SplatAsset` as glTF 2.0 with KHR_gaussian_splatting.
+
+Layout (see ``docs/formats/gltf.md``): the asset is first converted to glTF's frame (``RUB``);
+one POINTS primitive holds the canonical splats (``POSITION``, the extension's ``ROTATION``,
+``SCALE``, ``OPACITY``, ``SH_DEGREE_l_COEF_n`` and a ``COLOR_0`` fallback). Motion is written as
+morph targets with a weights animation (``morph``) or as one node per frame switched by STEP
+scale keys (``flipbook``). Everything glTF has no place for lives in the root ``ANIMUS3D_splat_asset``
+extension.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ...asset import SplatAsset
+from ...errors import FormatError
+from ...frame import GLTF
+from ...motion import BakedMotion
+from ...splats import Splats
+from ...transforms import TransformedMotion, convert_frame, rotate_sh
+from .builder import ARRAY_BUFFER, DocumentBuilder, color_fallback, quantize_signed, quantize_unit
+from .container import LazyBlock, write_glb, write_gltf
+from .names import KHR, OPACITY, ROTATION, SCALE, VENDOR, VENDOR_VERSION, sh_names
+from .options import GltfWriteOptions
+
+GENERATOR = "animus3d_io"
+_SH_CHUNK = 1 << 15
+
+
+def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(q[..., [1, 2, 3, 0]])
+
+
+class _Base:
+    """The canonical attributes as written (dequantized), to compute morph deltas against."""
+
+    def __init__(self, attrs: dict[str, int], quats_xyzw: np.ndarray, scales: np.ndarray, opacities: np.ndarray):
+        self.attrs = attrs
+        self.quats_xyzw = quats_xyzw
+        self.scales = scales
+        self.opacities = opacities
+
+
+def _encode_rotation(b: DocumentBuilder, quats_xyzw: np.ndarray, enc: str) -> tuple[int, np.ndarray]:
+    if enc == "float":
+        return b.accessor(quats_xyzw, vertex=True), quats_xyzw
+    raw, decoded = quantize_signed(quats_xyzw, enc)
+    return b.accessor(raw, normalized=True, vertex=True), decoded
+
+
+def _encode_unit(b: DocumentBuilder, values: np.ndarray, enc: str, what: str) -> tuple[int, np.ndarray]:
+    if enc == "float":
+        return b.accessor(values, vertex=True), values
+    raw, decoded = quantize_unit(values, enc, what)
+    return b.accessor(raw, normalized=True, vertex=True), decoded
+
+
+def _sh_accessors(b: DocumentBuilder, sh: np.ndarray, rotation: np.ndarray | None) -> dict[str, int]:
+    """One bufferView holding ``[N, K, 3]`` as is, one accessor per coefficient (stride K·12).
+
+    With ``rotation``, the coefficients are rotated chunk by chunk while the file is written
+    (exactly :func:`~animus3d_io.transforms.rotate_sh`), so the rotated copy is never held whole.
+    """
+    k = sh.shape[1]
+    names = sh_names({1: 0, 4: 1, 9: 2, 16: 3}[k])
+    if k == 1:
+        return {names[0]: b.accessor(np.ascontiguousarray(sh[:, 0, :]), vertex=True)}
+    block: np.ndarray | LazyBlock = sh
+    if rotation is not None:
+        block = LazyBlock(sh.shape[0] * k * 12, lambda: (rotate_sh(sh[i : i + _SH_CHUNK], rotation)
+                                                         for i in range(0, sh.shape[0], _SH_CHUNK)))
+    view = b.buffer_view(block, stride=k * 12, target=ARRAY_BUFFER)
+    return {name: b.accessor(sh, view=view, byte_offset=12 * i, count=sh.shape[0], components=3)
+            for i, name in enumerate(names)}
+
+
+def _primitive_attributes(
+    b: DocumentBuilder, s: Splats, opts: GltfWriteOptions, color_space: str, shared: dict[str, int] | None = None,
+    sh_rotation: np.ndarray | None = None,
+) -> _Base:
+    """Accessors of one splat primitive; ``shared`` reuses accessors that do not change per frame.
+
+    ``sh_rotation`` (``[3, 3]``) rotates ``s.sh`` on the fly (``s.sh`` is still in the source frame).
+    """
+    shared = shared or {}
+    attrs: dict[str, int] = {"POSITION": b.accessor(s.means, min_max=True, vertex=True)}
+    quats = _wxyz_to_xyzw(s.quats)
+    if ROTATION in shared:
+        attrs[ROTATION], dq = shared[ROTATION], quats
+    else:
+        attrs[ROTATION], dq = _encode_rotation(b, quats, opts.rotation)
+    if SCALE in shared:
+        attrs[SCALE], ds = shared[SCALE], s.scales
+    else:
+        attrs[SCALE], ds = _encode_unit(b, s.scales, opts.scale, "scale")
+    if OPACITY in shared:
+        attrs[OPACITY], do = shared[OPACITY], s.opacities
+    else:
+        attrs[OPACITY], do = _encode_unit(b, s.opacities, opts.opacity, "opacity")
+    sh_keys = sh_names(s.sh_degree)
+    if all(k in shared for k in sh_keys):
+        attrs.update({k: shared[k] for k in sh_keys})
+    else:
+        attrs.update(_sh_accessors(b, s.sh, sh_rotation))
+    if opts.color_fallback:
+        if "COLOR_0" in shared:
+            attrs["COLOR_0"] = shared["COLOR_0"]
+        else:
+            attrs["COLOR_0"] = b.accessor(color_fallback(s.sh[:, 0, :], s.opacities, color_space), normalized=True,
+                                           vertex=True)
+    return _Base(attrs, dq, ds, do)
+
+
+def _primitive(attrs: dict[str, int], color_space: str) -> dict[str, Any]:
+    return {"mode": 0, "attributes": dict(attrs),
+            "extensions": {KHR: {"kernel": "ellipse", "colorSpace": color_space}}}
+
+
+def _align_signs(quats_xyzw: np.ndarray, first_ref: np.ndarray) -> np.ndarray:
+    """Flip q → −q (same rotation) so consecutive frames are in one hemisphere, for linear blends."""
+    out = quats_xyzw.copy()
+    prev = first_ref
+    for k in range(out.shape[0]):
+        flip = np.sum(out[k].astype(np.float64) * prev, axis=-1) < 0
+        out[k][flip] *= -1
+        prev = out[k]
+    return out
+
+
+def _delta(frame: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """``frame − base`` in float64, stored as float32 (the morph target's delta)."""
+    return (frame.astype(np.float64) - base.astype(np.float64)).astype(np.float32)
+
+
+def _time_accessor(b: DocumentBuilder, times: np.ndarray) -> tuple[int, float]:
+    shift = min(0.0, float(times[0]))
+    t32 = (times - shift).astype(np.float32)
+    if t32.size > 1 and not np.all(np.diff(t32) > 0):
+        i = int(np.argmax(~(np.diff(t32) > 0)))
+        raise FormatError("frame times collide in float32; glTF keyframe times must strictly increase",
+                          element="motion.times", index=i + 1, value=float(times[i + 1]))
+    return b.accessor(t32, min_max=True), shift
+
+
+def _write_morph(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWriteOptions, color_space: str,
+                 node: dict[str, Any], sh_rotation: np.ndarray | None) -> dict[str, Any]:
+    base = _primitive_attributes(b, s, opts, color_space, sh_rotation=sh_rotation)
+    prim = _primitive(base.attrs, color_space)
+    t = m.num_frames
+    quats = None if m.quats is None else _align_signs(_wxyz_to_xyzw(m.quats), base.quats_xyzw)
+    targets = []
+    for k in range(t):
+        tgt = {"POSITION": b.accessor(m.offsets[k], min_max=True, vertex=True)}
+        if quats is not None:
+            tgt[ROTATION] = b.accessor(_delta(quats[k], base.quats_xyzw), vertex=True)
+        if m.scales is not None:
+            tgt[SCALE] = b.accessor(_delta(m.scales[k], base.scales), vertex=True)
+        if m.opacities is not None:
+            tgt[OPACITY] = b.accessor(_delta(m.opacities[k], base.opacities), vertex=True)
+        targets.append(tgt)
+    prim["targets"] = targets
+    weights0 = [0.0] * t
+    weights0[0] = 1.0
+    mesh = b.add_mesh({"name": node.get("name", "splats"), "primitives": [prim], "weights": weights0,
+                       "extras": {"targetNames": [f"frame_{k:04d}" for k in range(t)]}})
+    node["mesh"] = mesh
+    node_index = b.add_node(node)
+    times, shift = _time_accessor(b, m.times)
+    weights = b.accessor(np.eye(t, dtype=np.float32).reshape(-1))
+    anim = b.add_animation({
+        "name": "motion",
+        "samplers": [{"input": times, "output": weights, "interpolation": "LINEAR"}],
+        "channels": [{"sampler": 0, "target": {"node": node_index, "path": "weights"}}],
+    })
+    return {"mode": "morph", "node": node_index, "mesh": mesh, "animation": anim, "timeShift": shift}
+
+
+def _write_flipbook(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWriteOptions, color_space: str,
+                    node: dict[str, Any], sh_rotation: np.ndarray | None) -> dict[str, Any]:
+    base = _primitive_attributes(b, s, opts, color_space, sh_rotation=sh_rotation)
+    canonical_mesh = b.add_mesh({"name": "canonical", "primitives": [_primitive(base.attrs, color_space)]})
+    shared = {k: v for k, v in base.attrs.items() if k not in ("POSITION",)}
+    for name, changes in ((ROTATION, m.quats), (SCALE, m.scales), (OPACITY, m.opacities)):
+        if changes is not None:
+            shared.pop(name)
+    if m.opacities is not None:
+        shared.pop("COLOR_0", None)
+    t = m.num_frames
+    times, shift = _time_accessor(b, m.times)
+    frame_nodes, samplers, channels = [], [], []
+    for k in range(t):
+        f = m.frame(k, s)
+        attrs = _primitive_attributes(b, f, opts, color_space, shared).attrs
+        mesh = b.add_mesh({"name": f"frame_{k:04d}", "primitives": [_primitive(attrs, color_space)]})
+        frame_node: dict[str, Any] = {"name": f"frame_{k:04d}", "mesh": mesh}
+        if k:
+            frame_node["scale"] = [0.0, 0.0, 0.0]
+        frame_nodes.append(b.add_node(frame_node))
+        keys = np.zeros((t, 3), np.float32)
+        keys[k] = 1.0
+        samplers.append({"input": times, "output": b.accessor(keys), "interpolation": "STEP"})
+        channels.append({"sampler": k, "target": {"node": frame_nodes[-1], "path": "scale"}})
+    node["children"] = frame_nodes
+    root = b.add_node(node)
+    anim = b.add_animation({"name": "motion", "samplers": samplers, "channels": channels})
+    return {"mode": "flipbook", "node": root, "canonicalMesh": canonical_mesh, "frameNodes": frame_nodes,
+            "animation": anim, "timeShift": shift}
+
+
+def _field_parts(asset: SplatAsset) -> tuple[Any, np.ndarray] | None:
+    """``(MotionField, 4×4 matrix from the field's frame to the written frame)`` or None."""
+    motion = asset.motion
+    matrix = np.eye(4)
+    if isinstance(motion, TransformedMotion):
+        matrix, motion = motion.sim.matrix(), motion.inner
+    field = getattr(motion, "field", None)
+    if getattr(motion, "kind", None) != "field" or field is None:
+        return None
+    return field, matrix
+
+
+def _vendor(b: DocumentBuilder, asset: SplatAsset, rub: SplatAsset, source_frame: str,
+            animation: dict[str, Any] | None, baked: BakedMotion | None, splats: Splats) -> dict[str, Any]:
+    ext: dict[str, Any] = {"version": VENDOR_VERSION, "metadata": rub.metadata.to_json(), "sourceFrame": source_frame,
+                           "shDegree": splats.sh_degree}
+    if animation is not None and baked is not None:
+        animation = dict(animation)
+        animation["frameTimes"] = [float(t) for t in baked.times]
+        animation["changing"] = list(baked.changing)
+        ext["animation"] = animation
+    else:
+        ext["animation"] = {"mode": "none", "node": 0}
+    if splats.extras:
+        extras = {}
+        for name, arr in splats.extras.items():
+            a = np.ascontiguousarray(arr)
+            if a.dtype.kind not in "biuf":
+                raise FormatError("only numeric or boolean extras can be stored", element="splats.extras",
+                                  attribute=name, value=str(a.dtype))
+            a = a.astype(a.dtype.newbyteorder("<"))
+            extras[name] = {"bufferView": b.buffer_view(a), "dtype": a.dtype.str, "shape": list(a.shape)}
+        ext["extras"] = extras
+    parts = _field_parts(rub)
+    if parts is not None:
+        field, matrix = parts
+        import json
+
+        arrays = {}
+        for name, arr in field.arrays.items():
+            a = np.ascontiguousarray(arr, dtype="<f4")
+            arrays[name] = {"bufferView": b.buffer_view(a), "shape": list(a.shape)}
+        ext["motionField"] = {"config": json.loads(json.dumps(field.config.to_json())), "arrays": arrays,
+                              "matrix": [float(v) for v in matrix.reshape(-1)]}
+    return ext
+
+
+def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
+    """Write ``asset`` to ``path`` (``.glb`` or ``.gltf``) through the atomic ``stage``.
+
+    Args:
+        asset: the asset, in any frame (it is converted to glTF's ``RUB``; the source frame is
+            recorded in the vendor extension).
+        path: the target file; ``.gltf`` writes ``<stem>.bin`` beside it unless ``buffer=embedded``.
+        stage: the :class:`~animus3d_io.atomic.Stage` of this save.
+        **options: see :class:`~animus3d_io.formats.gltf.options.GltfWriteOptions`.
+
+    Raises:
+        FormatError: an option is unknown or a value cannot be encoded as requested.
+    """
+    path = Path(path)
+    opts = GltfWriteOptions.from_options(options)
+    suffix = path.suffix.lower()
+    if suffix not in (".glb", ".gltf"):
+        raise FormatError("the glTF writer writes .glb or .gltf files", path=path, value=path.suffix)
+    source_frame = asset.metadata.frame.code
+    sh = asset.splats.sh
+    if opts.sh_degree is not None and opts.sh_degree < asset.splats.sh_degree:
+        sh = sh[:, : (opts.sh_degree + 1) ** 2]
+    matrix = asset.metadata.frame.matrix_to(GLTF)
+    sh_rotation = None if np.array_equal(matrix, np.eye(3)) else matrix
+    # Convert everything but the higher SH bands now (the DC band does not rotate); those bands are
+    # rotated chunk by chunk as they are written, so no rotated copy of the largest array is held.
+    rub = convert_frame(asset.replace(splats=asset.splats.replace(sh=sh[:, :1])), GLTF)
+    color_space = rub.metadata.color_space
+    baked = rub.baked_motion()
+    splats = rub.splats.replace(sh=sh)  # higher bands still in the source frame: see sh_rotation
+    b = DocumentBuilder(GENERATOR)
+    b.doc["extensionsUsed"] = [KHR, VENDOR]
+    node: dict[str, Any] = {"name": rub.metadata.name or path.stem}
+    if baked is None:
+        attrs = _primitive_attributes(b, splats, opts, color_space, sh_rotation=sh_rotation).attrs
+        node["mesh"] = b.add_mesh({"name": node["name"], "primitives": [_primitive(attrs, color_space)]})
+        node_index = b.add_node(node)
+        animation = None
+    elif opts.animation == "morph":
+        animation = _write_morph(b, splats, baked, opts, color_space, node, sh_rotation)
+        node_index = animation["node"]
+    else:
+        animation = _write_flipbook(b, splats, baked, opts, color_space, node, sh_rotation)
+        node_index = animation["node"]
+    b.doc["scenes"][0]["nodes"] = [node_index]
+    vendor = _vendor(b, asset, rub, source_frame, animation, baked, splats)
+    if animation is None:
+        vendor["animation"]["node"] = node_index
+    b.doc["extensions"] = {VENDOR: vendor}
+    out = stage.reserve(path)
+    if suffix == ".glb":
+        write_glb(b.doc, b.layout, out)
+    elif opts.buffer == "embedded":
+        write_gltf(b.doc, b.layout, out, None, "")
+    else:
+        bin_name = path.stem + ".bin"
+        bin_out = stage.reserve(path.with_name(bin_name))
+        write_gltf(b.doc, b.layout, out, bin_out, bin_name)

@@ -1,0 +1,149 @@
+"""Embed a motion field in the splat prim, and read it back bit for bit.
+
+The encoding needs no registered plugin: it is plain namespaced attributes plus the name of our
+codeless applied API schema ``Animus3DMotionFieldAPI`` in the prim's ``apiSchemas``
+(``schemas/usd`` defines it; :mod:`animus3d_io.formats.usd` registers it when it is the first
+to load USD). Readers that know neither still see the baked time samples.
+
+=========================================  ==============================================
+``uniform string animus3d:motionField:config``     ``json.dumps(config.to_json())``
+``uniform string[] animus3d:motionField:arrayNames``  the field's array names, in order
+``uniform int animus3d:motionField:version``         encoding version (1)
+``float[] animus3d:motionField:arrays:<ident>``      one array, flattened, float32 exactly;
+                                                     customData ``animus3d:name`` (the
+                                                     original name), ``animus3d:shape``
+``uniform matrix4d animus3d:motionField:transform``  only when the field is seen through a
+                                                     similarity (a frame change): the
+                                                     column-vector map field frame → stage
+=========================================  ==============================================
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, Vt
+
+from ...errors import FormatError
+from ...motion import BakedMotion, Motion
+from .layout import (
+    FIELD_ARRAY_NAMES,
+    FIELD_ARRAY_PREFIX,
+    FIELD_CONFIG,
+    FIELD_SCHEMA,
+    FIELD_TRANSFORM,
+    FIELD_VERSION,
+    KEY_NAME,
+    KEY_SHAPE,
+    identifier,
+)
+from .vtarrays import from_vt, to_vt
+
+FIELD_ENCODING_VERSION = 1
+
+
+def split_field_motion(motion: Motion | None) -> tuple[Any, np.ndarray | None]:
+    """``(field_motion, matrix)`` when ``motion`` is a motion field, else ``(None, None)``.
+
+    ``matrix`` is the ``[4, 4]`` map from the field's frame to the asset's, or None when the
+    field is in the asset's own frame.
+    """
+    if motion is None:
+        return None, None
+    matrix = None
+    inner = motion
+    sim = getattr(motion, "sim", None)
+    if sim is not None and hasattr(motion, "inner"):
+        inner = motion.inner
+        matrix = np.asarray(sim.matrix(), np.float64)
+    if getattr(inner, "kind", None) == "field" and hasattr(inner, "field"):
+        return inner, matrix
+    return None, None
+
+
+def write_field(prim: Usd.Prim, field_motion: Any, matrix: np.ndarray | None) -> None:
+    """Author the field of ``field_motion`` on ``prim`` (see the module docstring)."""
+    field = field_motion.field
+    prim.AddAppliedSchema(FIELD_SCHEMA)
+    uniform = Sdf.VariabilityUniform
+    config = json.dumps(field.config.to_json(), sort_keys=True)
+    prim.CreateAttribute(FIELD_CONFIG, Sdf.ValueTypeNames.String, False, uniform).Set(config)
+    prim.CreateAttribute(FIELD_VERSION, Sdf.ValueTypeNames.Int, False, uniform).Set(FIELD_ENCODING_VERSION)
+    names = list(field.arrays)
+    prim.CreateAttribute(FIELD_ARRAY_NAMES, Sdf.ValueTypeNames.StringArray, False, uniform).Set(
+        Vt.StringArray(names)
+    )
+    used: set[str] = set()
+    for name in names:
+        array = np.asarray(field.arrays[name])
+        if array.dtype != np.float32:
+            raise FormatError(
+                "motion-field arrays must be float32 to be stored bit for bit", attribute=name, value=str(array.dtype)
+            )
+        ident = identifier(name, fallback="array")
+        while ident in used:
+            ident += "_"
+        used.add(ident)
+        attr = prim.CreateAttribute(FIELD_ARRAY_PREFIX + ident, Sdf.ValueTypeNames.FloatArray, False, uniform)
+        attr.Set(to_vt("float[]", array.reshape(-1)))
+        attr.SetCustomDataByKey(KEY_NAME, name)
+        attr.SetCustomDataByKey(KEY_SHAPE, Vt.IntArray([int(s) for s in array.shape]))
+    if matrix is not None:
+        attr = prim.CreateAttribute(FIELD_TRANSFORM, Sdf.ValueTypeNames.Matrix4d, False, uniform)
+        attr.Set(Gf.Matrix4d(*[float(v) for v in np.asarray(matrix, np.float64).T.reshape(-1)]))
+
+
+def has_field(prim: Usd.Prim) -> bool:
+    """True when ``prim`` carries an embedded motion field."""
+    attr = prim.GetAttribute(FIELD_CONFIG)
+    return bool(attr) and attr.HasAuthoredValue()
+
+
+def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion:
+    """The motion field stored on ``prim``, with ``baked`` (in the stage's frame) as its cache.
+
+    Raises:
+        FormatError: the config is not JSON, an array is missing, or its size disagrees with
+            the shape recorded next to it.
+    """
+    from ... import field as field_module  # the field model; imported only when a file has one
+
+    where = str(prim.GetPath())
+    text = prim.GetAttribute(FIELD_CONFIG).Get()
+    try:
+        config = field_module.MotionFieldConfig.from_json(json.loads(text))
+    except (ValueError, TypeError, KeyError) as exc:
+        raise FormatError(f"motion-field config is not a valid MotionFieldConfig JSON ({exc})",
+                          path=source, element=where, attribute=FIELD_CONFIG, value=str(text)[:60]) from exc
+    arrays: dict[str, np.ndarray] = {}
+    for attr in prim.GetAttributes():
+        full = attr.GetName()
+        if not full.startswith(FIELD_ARRAY_PREFIX):
+            continue
+        name = attr.GetCustomDataByKey(KEY_NAME) or full[len(FIELD_ARRAY_PREFIX):]
+        shape_value = attr.GetCustomDataByKey(KEY_SHAPE)
+        flat = from_vt(attr.Get(), "float[]")
+        shape = tuple(int(s) for s in shape_value) if shape_value is not None else (flat.size,)
+        if int(np.prod(shape)) != flat.size:
+            raise FormatError(f"holds {flat.size} floats but its recorded shape {list(shape)} needs "
+                              f"{int(np.prod(shape))}", path=source, element=where, attribute=full, value=flat.size)
+        arrays[str(name)] = np.array(flat, dtype=np.float32).reshape(shape)
+    expected = prim.GetAttribute(FIELD_ARRAY_NAMES).Get() if prim.GetAttribute(FIELD_ARRAY_NAMES) else None
+    if expected is not None:
+        missing = [n for n in expected if n not in arrays]
+        if missing:
+            raise FormatError("motion-field array listed in arrayNames is missing", path=source, element=where,
+                              attribute=FIELD_ARRAY_PREFIX + identifier(missing[0]), value=missing[0])
+        arrays = {n: arrays[n] for n in expected}
+    field = field_module.MotionField(config, arrays, source=source)
+    transform_attr = prim.GetAttribute(FIELD_TRANSFORM)
+    if transform_attr and transform_attr.HasAuthoredValue():
+        from ...transforms import Similarity, TransformedMotion, transform_baked
+
+        matrix = np.array(transform_attr.Get(), dtype=np.float64).T
+        sim = Similarity.from_matrix(matrix)
+        inner_baked = None if baked is None else transform_baked(baked, sim.inverse())
+        return TransformedMotion(field_module.FieldMotion(field, inner_baked), sim)
+    return field_module.FieldMotion(field, baked)

@@ -1,0 +1,90 @@
+"""Names of the prims, attributes and metadata keys that make up an animus3d USD file.
+
+A file we write looks like this (usda shown; usdc and usdz hold the same)::
+
+    #usda 1.0
+    (
+        defaultPrim = "Asset"           upAxis = "Y"       metersPerUnit = 1
+        timeCodesPerSecond = 24         framesPerSecond = 24
+        startTimeCode = 0               endTimeCode = 31
+        customLayerData = { dictionary animus3d = { string writer = "animus3d_io 0.1.0" } }
+    )
+    def Xform "Asset" (kind = "component")
+    {
+        def ParticleField3DGaussianSplat "Splats" (customData = { dictionary animus3d = {...} })
+        def Points "FallbackPoints" { ... }      # DCC fallback, same time samples
+    }
+
+Importing this module imports nothing from ``pxr``.
+"""
+
+from __future__ import annotations
+
+import re
+
+SPLAT_TYPE = "ParticleField3DGaussianSplat"
+POINTS_TYPE = "Points"
+ROOT_NAME_DEFAULT = "Asset"
+SPLAT_PRIM = "Splats"
+FALLBACK_PRIM = "FallbackPoints"
+
+NAMESPACE = "animus3d"
+"""Key of our dictionary in prim customData and customLayerData, and our attribute namespace."""
+
+ENCODING_VERSION = 1
+
+# Schema attribute names (UsdVol.ParticleField3DGaussianSplat, OpenUSD 26.11).
+POSITIONS = "positions"
+ORIENTATIONS = "orientations"
+SCALES = "scales"
+OPACITIES = "opacities"
+SH_COEFFS = "radiance:sphericalHarmonicsCoefficients"
+SH_DEGREE = "radiance:sphericalHarmonicsDegree"
+PROJECTION_HINT = "projectionModeHint"
+SORTING_HINT = "sortingModeHint"
+EXTENT = "extent"
+HALF_SUFFIX = "h"
+
+PER_SPLAT = (POSITIONS, ORIENTATIONS, SCALES, OPACITIES)
+"""Per-splat arrays whose length must be N at every time sample."""
+
+UNIFORM_SPLAT_ATTRIBUTES = (SH_DEGREE, PROJECTION_HINT, SORTING_HINT, "orientation", "purpose", "doubleSided")
+"""Uniform attributes of the splat prim: time samples on them are an error."""
+
+PROJECTION_MODES = ("perspective", "tangential")
+SORTING_MODES = ("zDepth", "cameraDistance", "rayHitDistance")
+
+# Our own attributes on the splat prim.
+TIMES_ATTR = f"{NAMESPACE}:times"
+"""double[]: the exact frame times in seconds, one per time code (restores irregular times)."""
+EXTRAS_PREFIX = f"{NAMESPACE}:extras:"
+FIELD_PREFIX = f"{NAMESPACE}:motionField:"
+FIELD_CONFIG = f"{FIELD_PREFIX}config"
+FIELD_ARRAY_NAMES = f"{FIELD_PREFIX}arrayNames"
+FIELD_VERSION = f"{FIELD_PREFIX}version"
+FIELD_TRANSFORM = f"{FIELD_PREFIX}transform"
+FIELD_ARRAY_PREFIX = f"{FIELD_PREFIX}arrays:"
+FIELD_SCHEMA = "Animus3DMotionFieldAPI"
+
+# customData keys on arrays we author (original name, shape, dtype).
+KEY_NAME = f"{NAMESPACE}:name"
+KEY_SHAPE = f"{NAMESPACE}:shape"
+KEY_DTYPE = f"{NAMESPACE}:dtype"
+
+EXTENT_SIGMAS = 3.0
+"""The authored extent covers every splat's 3σ ellipsoid (99.7 % of its kernel's support)."""
+
+_IDENT = re.compile(r"[^A-Za-z0-9_]")
+
+
+def identifier(name: str, fallback: str = ROOT_NAME_DEFAULT) -> str:
+    """A valid USD prim or property name made from ``name`` (``"my walk.1"`` → ``"my_walk_1"``)."""
+    out = _IDENT.sub("_", name.strip())
+    if not out:
+        return fallback
+    return "_" + out if out[0].isdigit() else out
+
+
+def half_name(attribute: str) -> str:
+    """The half-precision twin of a schema attribute (``positions`` → ``positionsh``)."""
+    return attribute + HALF_SUFFIX

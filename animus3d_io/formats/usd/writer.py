@@ -1,0 +1,299 @@
+"""Write a :class:`~animus3d_io.asset.SplatAsset` as a USD stage (usda, usdc or usdz).
+
+See :mod:`animus3d_io.formats.usd.layout` for the layout and ``docs/formats/usd.md`` for the
+rules: one ``ParticleField3DGaussianSplat`` under the default prim, the canonical splats as
+default values, one time sample per baked frame on every attribute that the motion changes,
+``extent`` (3σ) at the default time and at every sample, and a ``UsdGeomPoints`` fallback.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdVol, Vt
+
+from ...asset import SplatAsset
+from ...atomic import Stage
+from ...errors import FormatError
+from ...motion import BakedMotion
+from ...splats import Splats
+from . import layout as L
+from .fallback import write_fallback
+from .field_schema import split_field_motion, write_field
+from .geometry import ellipsoid_half_extents, extent_f32
+from .usdz import write_usdz
+from .vtarrays import EXTRA_TYPES, SDF_TYPES, to_vt
+
+HALF_MAX = 65504.0
+DEFAULT_FPS = 24.0
+"""timeCodesPerSecond for assets whose metadata has no fps and whose motion has one frame."""
+
+
+def _writer_name() -> str:
+    from ... import __version__
+
+    return f"animus3d_io {__version__}"
+
+
+def target_frame(code: str, up_axis: str | None) -> str:
+    """The frame we write: the asset's own when it is RUB (Y-up) or RFU (Z-up), else RUB.
+
+    Args:
+        code: the asset's frame code.
+        up_axis: None (keep RUB/RFU, convert anything else to RUB), ``"Y"`` (RUB) or ``"Z"`` (RFU).
+    """
+    if up_axis is None:
+        return code if code in ("RUB", "RFU") else "RUB"
+    key = str(up_axis).upper()
+    if key not in ("Y", "Z"):
+        raise ValueError(f"up_axis {up_axis!r}: must be None, 'Y' or 'Z'")
+    return "RUB" if key == "Y" else "RFU"
+
+
+def prepare_asset(asset: SplatAsset, up_axis: str | None) -> SplatAsset:
+    """The asset in the frame it will be written in (rotating positions, quaternions and SH)."""
+    target = target_frame(asset.metadata.frame.code, up_axis)
+    if target == asset.metadata.frame.code:
+        return asset
+    from ...transforms import convert_frame
+
+    return convert_frame(asset, target)
+
+
+def choose_fps(asset: SplatAsset, baked: BakedMotion | None) -> float:
+    """timeCodesPerSecond: the metadata's fps, else the median frame rate of the motion, else 24."""
+    if asset.metadata.fps:
+        return float(asset.metadata.fps)
+    if baked is not None and baked.num_frames > 1:
+        step = float(np.median(np.diff(baked.times)))
+        if step > 0:
+            return 1.0 / step
+    return DEFAULT_FPS
+
+
+def _check_half(name: str, array: np.ndarray, path: Path) -> None:
+    big = np.abs(np.asarray(array, np.float64)) > HALF_MAX
+    if big.any():
+        i = int(np.argwhere(big)[0][0])
+        raise FormatError(
+            f"|value| exceeds {HALF_MAX}, the largest half-precision number; write with half=False",
+            path=path, attribute=name, index=i, value=np.asarray(array).reshape(len(array), -1)[i].tolist(),
+        )
+
+
+class _SplatPrimWriter:
+    """Authors one splat prim: value types by precision, defaults and time samples."""
+
+    def __init__(self, prim: UsdVol.ParticleField3DGaussianSplat, half: bool, path: Path):
+        self.prim = prim
+        self.half = half
+        self.path = path
+        suffix = "h" if half else "f"
+        self.types = {
+            L.POSITIONS: f"point3{suffix}[]",
+            L.ORIENTATIONS: f"quat{suffix}[]",
+            L.SCALES: "half3[]" if half else "float3[]",
+            L.OPACITIES: "half[]" if half else "float[]",
+            L.SH_COEFFS: "half3[]" if half else "float3[]",
+        }
+        create = {
+            L.POSITIONS: (prim.CreatePositionsAttr, prim.CreatePositionshAttr),
+            L.ORIENTATIONS: (prim.CreateOrientationsAttr, prim.CreateOrientationshAttr),
+            L.SCALES: (prim.CreateScalesAttr, prim.CreateScaleshAttr),
+            L.OPACITIES: (prim.CreateOpacitiesAttr, prim.CreateOpacitieshAttr),
+            L.SH_COEFFS: (
+                prim.CreateRadianceSphericalHarmonicsCoefficientsAttr,
+                prim.CreateRadianceSphericalHarmonicsCoefficientshAttr,
+            ),
+        }
+        self.attrs = {name: fns[1 if half else 0]() for name, fns in create.items()}
+
+    def stored(self, array: np.ndarray) -> np.ndarray:
+        """The values as a reader will see them (rounded to half when writing half)."""
+        return np.asarray(array, np.float16).astype(np.float32) if self.half else array
+
+    def set(self, name: str, array: np.ndarray, time: Usd.TimeCode | None = None) -> None:
+        if self.half:
+            _check_half(name + "h", array, self.path)
+        value = to_vt(self.types[name], array)
+        if time is None:
+            self.attrs[name].Set(value)
+        else:
+            self.attrs[name].Set(value, time)
+
+
+def _extent_value(positions: np.ndarray, half_extents: np.ndarray) -> Any:
+    if positions.shape[0] == 0:
+        return to_vt("float3[]", np.zeros((2, 3), np.float32))
+    p = positions.astype(np.float64)
+    bounds = np.stack([(p - half_extents).min(axis=0), (p + half_extents).max(axis=0)])
+    return to_vt("float3[]", extent_f32(bounds))
+
+
+def _write_extras(prim: Usd.Prim, extras: dict[str, np.ndarray]) -> None:
+    used: set[str] = set()
+    for name, array in extras.items():
+        array = np.asarray(array)
+        ident = L.identifier(name, fallback="extra")
+        while ident in used:
+            ident += "_"
+        used.add(ident)
+        type_name = EXTRA_TYPES.get(array.dtype)
+        data = array.reshape(-1)
+        if type_name is None:  # any other dtype: its bytes, exactly
+            type_name = "uchar[]"
+            data = np.frombuffer(np.ascontiguousarray(array).tobytes(), np.uint8)
+        attr = prim.CreateAttribute(L.EXTRAS_PREFIX + ident, SDF_TYPES[type_name], True, Sdf.VariabilityVarying)
+        attr.Set(to_vt(type_name, data))
+        attr.SetCustomDataByKey(L.KEY_NAME, name)
+        attr.SetCustomDataByKey(L.KEY_SHAPE, Vt.IntArray([int(s) for s in array.shape]))
+        attr.SetCustomDataByKey(L.KEY_DTYPE, array.dtype.str)
+
+
+def build_stage(
+    asset: SplatAsset,
+    path: Path,
+    file_format: str,
+    *,
+    half: bool = False,
+    fallback: bool = True,
+    up_axis: str | None = None,
+    projection_hint: str = "perspective",
+    sorting_hint: str = "zDepth",
+    fallback_purpose: str = "default",
+    root_name: str | None = None,
+) -> Usd.Stage:
+    """The in-memory stage for ``asset`` (see :func:`write` for the options)."""
+    if projection_hint not in L.PROJECTION_MODES:
+        raise ValueError(f"projection_hint {projection_hint!r}: must be one of {list(L.PROJECTION_MODES)}")
+    if sorting_hint not in L.SORTING_MODES:
+        raise ValueError(f"sorting_hint {sorting_hint!r}: must be one of {list(L.SORTING_MODES)}")
+    if fallback_purpose not in ("default", "proxy", "guide", "render"):
+        raise ValueError(f"fallback_purpose {fallback_purpose!r}: must be default, proxy, guide or render")
+    source_frame = asset.metadata.frame.code
+    asset = prepare_asset(asset, up_axis)
+    canonical: Splats = asset.splats
+    baked = asset.baked_motion()
+    fps = choose_fps(asset, baked)
+    codes = None if baked is None else baked.times * fps
+
+    layer = Sdf.Layer.CreateAnonymous("." + file_format)
+    st = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.y if asset.metadata.frame.code == "RUB" else UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(st, float(asset.metadata.meters_per_unit))
+    st.SetTimeCodesPerSecond(fps)
+    st.SetFramesPerSecond(fps)
+    if codes is not None:
+        st.SetStartTimeCode(float(codes[0]))
+        st.SetEndTimeCode(float(codes[-1]))
+    layer.customLayerData = {L.NAMESPACE: {"writer": _writer_name(), "version": L.ENCODING_VERSION}}
+
+    root_path = "/" + L.identifier(root_name or asset.metadata.name or L.ROOT_NAME_DEFAULT)
+    root = UsdGeom.Xform.Define(st, root_path).GetPrim()
+    Usd.ModelAPI(root).SetKind("component")
+    st.SetDefaultPrim(root)
+
+    gs = UsdVol.ParticleField3DGaussianSplat.Define(st, f"{root_path}/{L.SPLAT_PRIM}")
+    prim = gs.GetPrim()
+    w = _SplatPrimWriter(gs, half, path)
+    n = canonical.count
+    w.set(L.POSITIONS, canonical.means)
+    w.set(L.ORIENTATIONS, canonical.quats)
+    w.set(L.SCALES, canonical.scales)
+    w.set(L.OPACITIES, canonical.opacities)
+    w.set(L.SH_COEFFS, canonical.sh.reshape(n * canonical.sh.shape[1], 3))
+    gs.CreateRadianceSphericalHarmonicsDegreeAttr().Set(int(canonical.sh_degree))
+    gs.CreateProjectionModeHintAttr().Set(projection_hint)
+    gs.CreateSortingModeHintAttr().Set(sorting_hint)
+
+    stored_q, stored_s = w.stored(canonical.quats), w.stored(canonical.scales)
+    half_ext = ellipsoid_half_extents(stored_q, stored_s)
+    extent_attr = gs.CreateExtentAttr()
+    extent_attr.Set(_extent_value(w.stored(canonical.means), half_ext))
+
+    field_motion, field_matrix = split_field_motion(asset.motion)
+    if baked is not None:
+        for k, code in enumerate(codes):
+            tc = Usd.TimeCode(float(code))
+            frame = baked.frame(k, canonical)
+            w.set(L.POSITIONS, frame.means, tc)
+            if baked.quats is not None:
+                w.set(L.ORIENTATIONS, frame.quats, tc)
+            if baked.scales is not None:
+                w.set(L.SCALES, frame.scales, tc)
+            if baked.opacities is not None:
+                w.set(L.OPACITIES, frame.opacities, tc)
+            if baked.quats is not None or baked.scales is not None:
+                frame_half = ellipsoid_half_extents(w.stored(frame.quats), w.stored(frame.scales))
+            else:
+                frame_half = half_ext
+            extent_attr.Set(_extent_value(w.stored(frame.means), frame_half), tc)
+        times_attr = prim.CreateAttribute(L.TIMES_ATTR, Sdf.ValueTypeNames.DoubleArray, True, Sdf.VariabilityUniform)
+        times_attr.Set(to_vt("double[]", baked.times))
+
+    kind = "none" if asset.motion is None else ("field" if field_motion is not None else "baked")
+    info = {
+        "version": L.ENCODING_VERSION,
+        "writer": _writer_name(),
+        "metadata": json.dumps(asset.metadata.to_json()),
+        "frame": asset.metadata.frame.code,
+        "sourceFrame": source_frame,
+        "motion": kind,
+        "changing": Vt.StringArray([] if baked is None else list(baked.changing)),
+        "precision": "half" if half else "float",
+    }
+    prim.SetCustomDataByKey(L.NAMESPACE, info)
+    _write_extras(prim, canonical.extras)
+    if field_motion is not None:
+        write_field(prim, field_motion, field_matrix)
+    if fallback:
+        write_fallback(st, f"{root_path}/{L.FALLBACK_PRIM}", canonical, baked,
+                       np.zeros(0) if codes is None else codes, asset.metadata.color_space, fallback_purpose)
+    return st
+
+
+def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
+    """Write ``asset`` to ``path`` (``.usda``, ``.usdc``, ``.usd`` = usdc, or ``.usdz``).
+
+    Args:
+        asset: the asset; a motion field is stored as a field *and* as baked time samples.
+        path: the final path; the data goes to ``stage.reserve(path)`` and is renamed on commit.
+        stage: the atomic-save stage.
+        **options:
+            half (bool, False): write the half-precision attributes (``positionsh`` …) instead
+                of the float ones; values beyond ±65504 are refused.
+            fallback (bool, True): add the ``UsdGeomPoints`` sibling for DCCs.
+            up_axis (None | "Y" | "Z"): None keeps an RUB (Y-up) or RFU (Z-up) asset's frame
+                and converts any other frame to RUB; "Y"/"Z" force RUB/RFU. Conversion rotates
+                positions, quaternions and SH (:func:`animus3d_io.transforms.convert_frame`).
+            projection_hint ("perspective"), sorting_hint ("zDepth"): the schema's hints.
+            fallback_purpose ("default"): purpose of the fallback prim.
+            root_name (str): the default prim's name (default: the asset's name, else "Asset").
+
+    Raises:
+        FormatError: a value cannot be stored (e.g. beyond half range).
+        ValueError: an unknown option value.
+    """
+    known = {"half", "fallback", "up_axis", "projection_hint", "sorting_hint", "fallback_purpose", "root_name"}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise TypeError(f"USD writer: unknown option(s) {unknown}; known: {sorted(known)}")
+    suffix = path.suffix.lower()
+    file_format = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdc"}.get(suffix)
+    if file_format is None:
+        raise FormatError(f"USD writer: unsupported suffix {suffix!r} (use .usda, .usdc, .usd or .usdz)", path=path)
+    st = build_stage(asset, path, file_format, **options)
+    tmp = stage.reserve(path)
+    if suffix != ".usdz":
+        if not st.GetRootLayer().Export(str(tmp)):
+            raise FormatError("USD could not write the layer", path=path)
+        return
+    with tempfile.TemporaryDirectory(prefix="animus3d-usdz-") as scratch:
+        inner = Path(scratch) / (L.identifier(path.stem, fallback="asset") + ".usdc")
+        if not st.GetRootLayer().Export(str(inner)):
+            raise FormatError("USD could not write the layer for the package", path=path)
+        write_usdz(inner, tmp)

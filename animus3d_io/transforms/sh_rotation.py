@@ -1,0 +1,206 @@
+"""Exact rotation (and reflection) of real spherical-harmonic coefficients, degrees 0..3.
+
+The basis is the one 3DGS evaluates (INRIA order, Condon–Shortley phase): within band ``l`` the
+``2l+1`` coefficients are ordered ``m = -l..l`` and multiply the polynomials in
+:func:`sh_basis`. A view-dependent colour is ``f(d) = Σ_k c_k Y_k(d)`` for a unit viewing
+direction ``d`` (from the camera to the splat).
+
+When the scene is mapped by an orthogonal matrix ``M`` (``p' = M p``) the colour seen along
+``M d`` afterwards must equal the colour seen along ``d`` before: ``f'(M d) = f(d)``, i.e.
+``f'(d) = f(Mᵀ d)``. Each band is an invariant subspace of O(3), so ``f'`` has coefficients
+``c'_l = D_l(M) c_l`` with a ``(2l+1)×(2l+1)`` matrix per band (the real Wigner D-matrix in this
+basis).
+
+How ``D_l`` is computed (exactly, not by fitting an approximation): for a proper rotation ``R``,
+``Y_l(Rᵀ d)`` is again a harmonic polynomial of degree ``l``, hence an exact linear combination
+of the ``Y_l`` themselves. Evaluating both sides at a fixed set of well-spread directions gives a
+consistent, overdetermined linear system ``A D_l = B`` with ``A = Y_l(dirs)`` and
+``B = Y_l(Rᵀ dirs)``; its least-squares solution is the exact matrix up to float64 rounding
+(the system has zero residual, and ``A`` is well conditioned, so the error is ~1e-15). For a
+reflection ``M`` (det −1) we write ``M = −R`` with ``R = −M`` a proper rotation and use the parity
+of the bands, ``Y_l(−d) = (−1)^l Y_l(d)``: ``D_l(M) = (−1)^l D_l(R)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SH_C1 = 0.4886025119029199
+SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
+SH_C3 = (
+    -0.5900435899266435,
+    2.890611442640554,
+    -0.4570457994644658,
+    0.3731763325901154,
+    -0.4570457994644658,
+    1.445305721320277,
+    -0.5900435899266435,
+)
+_SH_C0 = 0.28209479177387814
+ORTHOGONAL_TOLERANCE = 1e-6
+"""A matrix counts as orthogonal when ``max |MᵀM − I| ≤ ORTHOGONAL_TOLERANCE``."""
+
+
+def sh_basis(dirs: np.ndarray, degree: int = 3) -> np.ndarray:
+    """The 3DGS real SH basis evaluated at directions.
+
+    Args:
+        dirs: ``[M, 3]`` unit directions (x, y, z).
+        degree: highest band, 0..3.
+
+    Returns:
+        ``[M, (degree+1)²]`` float64 basis values, in the INRIA coefficient order, so that the
+        colour along ``dirs[i]`` is ``0.5 + basis[i] @ coefficients``.
+    """
+    if degree not in (0, 1, 2, 3):
+        raise ValueError(f"SH degree {degree!r}: must be 0, 1, 2 or 3")
+    d = np.asarray(dirs, dtype=np.float64)
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    cols = [np.full_like(x, _SH_C0)]
+    if degree >= 1:
+        cols += [-SH_C1 * y, SH_C1 * z, -SH_C1 * x]
+    if degree >= 2:
+        xx, yy, zz = x * x, y * y, z * z
+        cols += [
+            SH_C2[0] * x * y,
+            SH_C2[1] * y * z,
+            SH_C2[2] * (2 * zz - xx - yy),
+            SH_C2[3] * x * z,
+            SH_C2[4] * (xx - yy),
+        ]
+    if degree >= 3:
+        cols += [
+            SH_C3[0] * y * (3 * xx - yy),
+            SH_C3[1] * x * y * z,
+            SH_C3[2] * y * (4 * zz - xx - yy),
+            SH_C3[3] * z * (2 * zz - 3 * xx - 3 * yy),
+            SH_C3[4] * x * (4 * zz - xx - yy),
+            SH_C3[5] * z * (xx - yy),
+            SH_C3[6] * x * (xx - 3 * yy),
+        ]
+    return np.stack(cols, axis=-1)
+
+
+def _sample_directions() -> np.ndarray:
+    """``[64, 3]`` fixed, well-spread unit directions (a Fibonacci sphere)."""
+    n = 64
+    i = np.arange(n, dtype=np.float64) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
+_DIRS = _sample_directions()
+
+
+def check_orthogonal(matrix: np.ndarray, what: str = "matrix") -> np.ndarray:
+    """Return ``matrix`` as float64 ``[3, 3]`` or raise ValueError if it is not orthogonal."""
+    m = np.asarray(matrix, dtype=np.float64)
+    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+        raise ValueError(f"{what}: expected a finite [3, 3] matrix, got shape {m.shape}")
+    err = float(np.max(np.abs(m.T @ m - np.eye(3))))
+    if err > ORTHOGONAL_TOLERANCE:
+        raise ValueError(
+            f"{what}: not orthogonal (max |MᵀM − I| = {err:.3g} > {ORTHOGONAL_TOLERANCE}); "
+            "SH coefficients can only be rotated or mirrored, not sheared or scaled"
+        )
+    return m
+
+
+def sh_rotation_blocks(matrix: np.ndarray, degree: int = 3) -> list[np.ndarray]:
+    """The per-band matrices ``D_l`` for an orthogonal ``matrix`` (rotation or reflection).
+
+    Args:
+        matrix: ``[3, 3]`` orthogonal matrix M (det +1 or −1) mapping old to new coordinates.
+        degree: highest band, 0..3.
+
+    Returns:
+        ``degree + 1`` float64 arrays, ``D_l`` of shape ``[2l+1, 2l+1]``, such that new band-``l``
+        coefficients are ``D_l @ old``.
+    """
+    m = check_orthogonal(matrix)
+    proper = m if np.linalg.det(m) > 0 else -m
+    parity_flip = proper is not m
+    a = sh_basis(_DIRS, degree)
+    b = sh_basis(_DIRS @ proper, degree)  # rows are Y(Rᵀ d_i): (Rᵀ d)ᵀ = dᵀ R
+    blocks = [np.ones((1, 1))]
+    for lvl in range(1, degree + 1):
+        sl = slice(lvl * lvl, (lvl + 1) * (lvl + 1))
+        # Y(d)ᵀ D c = Y(Rᵀ d)ᵀ c for every c and sample direction d, i.e. A[:, sl] @ D = B[:, sl]
+        d, *_ = np.linalg.lstsq(a[:, sl], b[:, sl], rcond=None)
+        if parity_flip and lvl % 2 == 1:
+            d = -d
+        blocks.append(d)
+    return blocks
+
+
+def sh_rotation_matrix(matrix: np.ndarray, degree: int = 3) -> np.ndarray:
+    """The block-diagonal ``[K, K]`` float64 matrix (K = (degree+1)²) of :func:`sh_rotation_blocks`."""
+    blocks = sh_rotation_blocks(matrix, degree)
+    k = (degree + 1) ** 2
+    out = np.zeros((k, k))
+    for lvl, d in enumerate(blocks):
+        sl = slice(lvl * lvl, (lvl + 1) * (lvl + 1))
+        out[sl, sl] = d
+    return out
+
+
+_CHUNK = 1 << 16
+
+
+def rotate_sh(sh: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Rotate (or mirror) SH coefficients so that the colours follow the scene.
+
+    Args:
+        sh: ``[N, K, 3]`` coefficients, K = (d+1)² with d in 0..3, INRIA order.
+        matrix: ``[3, 3]`` orthogonal M with ``p_new = M p_old``; det −1 (a mirror) is allowed.
+
+    Returns:
+        ``[N, K, 3]`` float32 coefficients with ``f_new(M d) = f_old(d)`` for every direction d.
+        The DC term is unchanged. Computed in float64, in chunks of 65536 splats.
+
+    Raises:
+        ValueError: ``sh`` has the wrong shape or ``matrix`` is not orthogonal.
+    """
+    sh = np.asarray(sh)
+    if sh.ndim != 3 or sh.shape[2] != 3:
+        raise ValueError(f"sh: shape {sh.shape}: expected [N, K, 3]")
+    k = sh.shape[1]
+    degree = {1: 0, 4: 1, 9: 2, 16: 3}.get(k)
+    if degree is None:
+        raise ValueError(f"sh: shape {sh.shape}: K must be 1, 4, 9 or 16")
+    if degree == 0:
+        check_orthogonal(matrix)
+        return np.ascontiguousarray(sh, dtype=np.float32).copy()
+    d = sh_rotation_matrix(matrix, degree)
+    signed = signed_permutation(d)
+    if signed is not None:
+        # axis-aligned changes (every frame conversion) permute and negate coefficients: exact in float32
+        perm, signs = signed
+        return np.ascontiguousarray(sh[:, perm, :] * signs.astype(np.float32)[None, :, None], dtype=np.float32)
+    return apply_linear(sh, d)
+
+
+def signed_permutation(matrix: np.ndarray, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(perm, signs)`` with ``matrix[i, perm[i]] = signs[i] = ±1`` and zeros elsewhere, else None."""
+    r = np.rint(matrix)
+    if np.max(np.abs(matrix - r)) > tol or not np.all(np.sum(np.abs(r), axis=1) == 1):
+        return None
+    if not np.all(np.sum(np.abs(r), axis=0) == 1):
+        return None
+    perm = np.argmax(np.abs(r), axis=1)
+    return perm, r[np.arange(r.shape[0]), perm]
+
+
+def apply_linear(values: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``out[n, i, c] = Σ_j matrix[i, j] · values[n, j, c]`` in float64 (BLAS, chunked), as float32."""
+    n, k, c = values.shape
+    out = np.empty(values.shape, dtype=np.float32)
+    mt = np.ascontiguousarray(matrix.T)
+    for start in range(0, n, _CHUNK):
+        block = values[start : start + _CHUNK].astype(np.float64)
+        m = block.shape[0]
+        flat = block.transpose(0, 2, 1).reshape(m * c, k) @ mt  # [m*c, K]
+        out[start : start + m] = flat.reshape(m, c, k).transpose(0, 2, 1)
+    return out

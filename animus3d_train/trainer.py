@@ -1,0 +1,405 @@
+"""The training loop: stage 1 (static adapter), stage 2 (MSD motion distillation), a hook for
+stage 3 (refinement, a later issue), checkpoints, logs, previews and the exported asset.
+
+Only the motion field is optimised; the canonical splats are constants (detached) throughout.
+The object is trained inside the unit box (:func:`~animus3d_train.cameras.normalize_to_unit_box`)
+and mapped back on export (:mod:`animus3d_train.export`).
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from animus3d_io.asset import SplatAsset
+from animus3d_io.field import bounds_for
+
+from . import checkpoint as ckpt
+from .cameras import NormalizeTransform, evaluation_orbit, normalize_to_unit_box, sample_orbit
+from .config import RunConfig
+from .guidance import compute_guidance, timestep_at
+from .media import tile_views, write_gif
+from .motion_field import TorchMotionField
+from .priors import PriorCondition, VideoPrior
+from .regularizers import ARAPRegularizer, tv_3d
+from .render import Cameras, SplatTensors, render
+
+FIELD_MARGIN = 0.25
+"""Margin of the field's bounds around the normalised canonical means (a fraction of the extent)."""
+
+
+@dataclass
+class TrainResult:
+    """What a run produced.
+
+    Attributes:
+        asset: the animated asset (asset coordinates, field + baked frames).
+        run_dir: the folder holding log, previews, checkpoints and ``config.json``.
+        records: every log record (also in ``run_dir/log.jsonl``).
+        recovery: for priors with a known answer: ``error`` (mean distance to the ground-truth
+            positions, unit box), ``baseline`` (the same for no motion) and ``relative``.
+        steps: stage-2 steps done.
+        seconds: wall time of this call.
+        preview: the final preview GIF.
+    """
+
+    asset: SplatAsset | None
+    run_dir: Path
+    records: list[dict[str, Any]]
+    recovery: dict[str, float] | None
+    steps: int
+    seconds: float
+    preview: Path | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def deform(field_module: TorchMotionField, canonical: SplatTensors, times: torch.Tensor) -> SplatTensors:
+    """The canonical splats moved by the field at ``times`` ``[T]`` seconds.
+
+    The canonical tensors are detached: gradients reach the field only.
+
+    Args:
+        field_module: the motion field.
+        canonical: T=1 canonical splats.
+        times: ``[T]`` seconds.
+
+    Returns:
+        T-frame :class:`SplatTensors`.
+    """
+    c = canonical
+    means, quats, scales, opacities = (x[0].detach() for x in (c.means, c.quats, c.scales, c.opacities))
+    m, q, s, o = field_module.apply(means, quats, scales, opacities, times)
+    return SplatTensors(m, q, s, o, c.sh.detach())
+
+
+def choose_backend(name: str, device: torch.device) -> str:
+    """``"auto"`` → gsplat on CUDA when importable, else the torch reference."""
+    if name != "auto":
+        return name
+    if device.type == "cuda":
+        try:
+            import gsplat  # noqa: F401
+        except ImportError:
+            return "torch"
+        return "gsplat"
+    return "torch"
+
+
+def build_prior(config: RunConfig, render_video: Callable[[SplatTensors, Cameras], torch.Tensor],
+                canonical: SplatTensors, times: torch.Tensor, transform: NormalizeTransform) -> VideoPrior:
+    """The prior the config names (``reference`` or ``modelscope``).
+
+    Raises:
+        ValueError: unknown prior or options.
+        NotImplementedError: ``modelscope`` before its module exists.
+    """
+    if config.prior == "reference":
+        from .priors.motions import MOTIONS, motion_by_name, motion_offsets
+        from .priors.reference import ReferencePrior
+
+        opts = dict(config.prior_options)
+        motion_name = str(opts.pop("motion", "sway"))
+        amplitude = opts.pop("amplitude", None)
+        known = {"sigma", "text_leak", "appearance_bias"}
+        if set(opts) - known:
+            raise ValueError(f"reference prior: unknown options {sorted(set(opts) - known)}; "
+                             f"known: motion ({', '.join(MOTIONS)}), amplitude, {', '.join(sorted(known))}")
+        base = motion_by_name(motion_name)
+        motion = base if amplitude is None else (lambda m, u, up: base(m, u, up, amplitude=float(amplitude)))
+        t0, t1 = float(times[0]), float(times[-1])
+        phases = (times.to(torch.float64) - t0) / max(t1 - t0, 1e-12)
+        up = torch.tensor(transform.up, dtype=torch.float32, device=canonical.device)
+        offsets = motion_offsets(motion, canonical.means[0], phases, up)
+        return ReferencePrior(render_video, canonical, offsets, **{k: float(v) for k, v in opts.items()})
+    if config.prior == "modelscope":
+        try:
+            from .priors import modelscope  # type: ignore[attr-defined]
+        except ImportError:
+            raise NotImplementedError(
+                "the ModelScope prior arrives in a later issue; use --prior reference "
+                "(an exact Gaussian denoiser for testing, NOT a video model)") from None
+        return modelscope.build(config)  # pragma: no cover - later issue
+    raise ValueError(f"prior {config.prior!r}: must be 'reference' or 'modelscope'")
+
+
+class Trainer:
+    """One run on one canonical asset.
+
+    Args:
+        config: the run configuration.
+        asset: the canonical asset (its motion, if any, is ignored).
+        run_dir: folder for ``log.jsonl``, ``previews/``, ``checkpoints/`` and ``config.json``.
+        quiet: no progress bar.
+        refine: the stage-3 hook, ``refine(trainer)``, called after stage 2 (motion refinement
+            arrives in a later issue; None skips stage 3).
+    """
+
+    def __init__(self, config: RunConfig, asset: SplatAsset, run_dir: Path, quiet: bool = False,
+                 refine: Callable[[Trainer], None] | None = None) -> None:
+        self.config = config
+        self.source = asset
+        self.run_dir = Path(run_dir)
+        self.quiet = quiet
+        self.refine = refine
+        tc = config.train
+        if tc.threads > 0:
+            torch.set_num_threads(tc.threads)
+        self.device = torch.device(tc.device)
+        self.backend = choose_backend(config.render.backend, self.device)
+        self._seed_everything(tc.seed)
+
+        normalised, self.transform = normalize_to_unit_box(asset.splats, asset.metadata.frame)
+        self.camera = config.camera.replace(
+            width=tc.resolution, height=tc.resolution, up=self.transform.up, front=self.transform.front,
+            object_radius=self.transform.bounding_radius)
+        lo, hi = bounds_for(normalised.means, margin=FIELD_MARGIN)
+        self.field_config = config.field.replace(bounds_min=lo, bounds_max=hi, time_range=(0.0, tc.duration),
+                                                 frames=tc.frames)
+        self.times = torch.tensor(self.field_config.frame_times(tc.frames), dtype=torch.float32, device=self.device)
+        self.canonical = SplatTensors.from_splats(normalised, device=self.device)
+        self.background = torch.tensor(config.render.background, dtype=torch.float32, device=self.device)
+
+        self.field = TorchMotionField(self.field_config).to(self.device)
+        oc = config.optim
+        self.optimizer = torch.optim.AdamW(
+            [{"params": self.field.grid_parameters(), "lr": oc.grid_lr, "name": "grid"},
+             {"params": self.field.mlp_parameters(), "lr": oc.mlp_lr, "name": "mlp"}],
+            betas=oc.betas, eps=oc.eps, weight_decay=oc.weight_decay)
+        rc = config.regularizers
+        self.arap = ARAPRegularizer(self.canonical.means[0], rc.arap_neighbours, rc.arap_subset)
+        self.prior = build_prior(config, self.render_video, self.canonical, self.times, self.transform)
+        self.generator = torch.Generator().manual_seed(tc.seed)
+        self.step = 0
+        self.stage1_done = False
+        self.records: list[dict[str, Any]] = []
+        self.eval_cameras = evaluation_orbit(self.camera, count=4).select(slice(0, 2)).to(self.device)
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _seed_everything(seed: int) -> None:
+        torch.manual_seed(seed)
+        np.random.seed(seed % (2**32))
+        random.seed(seed)
+
+    def render_video(self, splats: SplatTensors, cameras: Cameras) -> torch.Tensor:
+        """``[B, T, H, W, 3]`` renders over the configured background (T = splats' frames)."""
+        return render(splats, cameras, self.background, backend=self.backend,
+                      sh_degree=self.config.render.sh_degree).images
+
+    def static_video(self, cameras: Cameras) -> torch.Tensor:
+        """The canonical render repeated over the T frames, ``[B, T, H, W, 3]``, no gradient."""
+        with torch.no_grad():
+            still = self.render_video(self.canonical, cameras)
+        return still.expand(-1, self.config.train.frames, -1, -1, -1)
+
+    def _log(self, record: dict[str, Any]) -> None:
+        self.records.append(record)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.run_dir / "log.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    def recovery_error(self, means_t: torch.Tensor) -> dict[str, float] | None:
+        """Distance to the ground truth, for priors that know it (the reference prior)."""
+        gt = getattr(self.prior, "ground_truth_positions", None)
+        if gt is None:
+            return None
+        err = float((means_t.detach() - gt).norm(dim=-1).mean())
+        base = float(self.prior.ground_truth_offsets.norm(dim=-1).mean())
+        return {"error": err, "baseline": base, "relative": err / max(base, 1e-12)}
+
+    # ------------------------------------------------------------------ stages
+    def stage1(self) -> list[float]:
+        """Fit the static adapter when the prior has one and the static branch uses it."""
+        tc, gc = self.config.train, self.config.guidance
+        if self.stage1_done or not self.prior.has_static_adapter or gc.static_branch != "lora" or tc.adapter_iters == 0:
+            self.stage1_done = True
+            return []
+        cond = PriorCondition(gc.resolved_static_prompt, 1.0, "static", "lora")
+        lr = self.prior.adapter_lr if getattr(self.prior, "adapter_lr", None) is not None else self.config.optim.adapter_lr
+
+        def sample(generator: torch.Generator) -> tuple[torch.Tensor, Cameras]:
+            cams = sample_orbit(self.camera, generator).to(self.device)
+            return self.static_video(cams), cams
+
+        def log(step: int, terms: dict[str, float]) -> None:
+            if step % tc.log_every == 0 or step == tc.adapter_iters - 1:
+                self._log({"stage": 1, "step": step, **terms})
+
+        losses = self.prior.fit_static_adapter(sample, cond, tc.adapter_iters, lr, self.generator, log)
+        self.stage1_done = True
+        return losses
+
+    def train_step(self) -> dict[str, Any]:
+        """One stage-2 step; returns its log record."""
+        cfg, k = self.config, self.step
+        t = timestep_at(cfg.guidance, k, cfg.train.iters, self.generator, self.prior.num_timesteps)
+        cams = sample_orbit(self.camera, self.generator).to(self.device)
+        moving = deform(self.field, self.canonical, self.times)
+        z_d = self.prior.encode(self.render_video(moving, cams))
+        with torch.no_grad():
+            z_s = self.prior.encode(self.static_video(cams))
+        out = compute_guidance(self.prior, cfg.guidance, z_d, z_s, t, cams, self.generator)
+        rc = cfg.regularizers
+        tv = tv_3d(moving.means)
+        arap = self.arap(moving.means, self.generator) if rc.arap_weight > 0 else moving.means.new_zeros(())
+        loss = out.loss + rc.tv_weight * tv + rc.arap_weight * arap
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.optim.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.field.parameters(), cfg.optim.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        record = {"stage": 2, "step": k, "t": t, "loss": float(loss.detach()), "loss_msd": float(out.loss.detach()),
+                  "loss_tv": float(tv.detach()), "loss_arap": float(arap.detach()), "grad_norm": out.grad_norm, **out.terms}
+        rec = self.recovery_error(moving.means)
+        if rec is not None:
+            record["recovery_error"] = rec["error"]
+        return record
+
+    def train(self, stop_after: int | None = None) -> None:
+        """Stage 2 until ``train.iters`` steps (or ``stop_after`` in all), checkpointing and previewing."""
+        tc = self.config.train
+        end = tc.iters if stop_after is None else min(tc.iters, int(stop_after))
+        bar = None
+        if not self.quiet and end > self.step:
+            from tqdm import tqdm
+
+            bar = tqdm(total=end, initial=self.step, desc="stage 2: motion score distillation", leave=False,
+                       dynamic_ncols=True)
+        while self.step < end:
+            record = self.train_step()
+            if record["step"] % tc.log_every == 0 or self.step == end:
+                self._log(record)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({k: f"{record[k]:.3g}" for k in ("loss_msd", "loss_tv", "loss_arap", "t")})
+            if tc.checkpoint_every and self.step % tc.checkpoint_every == 0 and self.step < tc.iters:
+                self.save_checkpoint()
+            if tc.preview_every and self.step % tc.preview_every == 0 and self.step < tc.iters:
+                self.write_preview(self.run_dir / "previews" / f"step_{self.step:06d}.gif")
+        if bar is not None:
+            bar.close()
+        if self.step < tc.iters:
+            self.save_checkpoint()  # interrupted on purpose: leave a checkpoint to resume from
+
+    # ------------------------------------------------------------------ previews
+    @torch.no_grad()
+    def preview_frames(self, cameras: Cameras | None = None) -> torch.Tensor:
+        """``[T, H, B·W, 3]`` current motion from the evaluation views, side by side."""
+        cams = self.eval_cameras if cameras is None else cameras
+        video = self.render_video(deform(self.field, self.canonical, self.times), cams)
+        return torch.from_numpy(tile_views(video))
+
+    def write_preview(self, path: Path) -> Path:
+        """Write the current motion as a GIF."""
+        return write_gif(self.preview_frames(), path, fps=self.config.train.fps, scale=max(1, 128 // self.camera.height))
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_checkpoint(self) -> Path:
+        """Write ``run_dir/checkpoints/step_<k>/`` (field, AdamW, adapter, RNG states, config)."""
+        tensors = {f"field.{name}": p.detach() for name, p in self.field.named_field_arrays()}
+        opt_tensors, groups = ckpt.optimizer_tensors(self.optimizer)
+        tensors.update(opt_tensors)
+        tensors.update({f"adapter.{k}": v for k, v in self.prior.adapter_state().items()})
+        rng_tensors, rng_meta = ckpt.capture_rng(self.generator)
+        tensors.update(rng_tensors)
+        meta = {"step": self.step, "stage": 2, "stage1_done": self.stage1_done, "rng": rng_meta,
+                "param_groups": groups, "transform": self.transform.to_json()}
+        folder = self.run_dir / "checkpoints" / f"step_{self.step:06d}"
+        return ckpt.write_checkpoint(folder, tensors, meta, self.config.to_json())
+
+    def load_checkpoint(self, path: Path) -> Path:
+        """Restore the state of a checkpoint (``--resume``); returns the folder used."""
+        folder = ckpt.find_checkpoint(path)
+        data = ckpt.read_checkpoint(folder)
+        saved = RunConfig.from_json(json.loads((folder / "config.json").read_text()))
+        if saved.to_json() != self.config.to_json():
+            changed = [k for k, v in saved.to_json().items() if self.config.to_json().get(k) != v]
+            raise ValueError(f"{folder}: the checkpoint's config differs from this run's in {changed}; "
+                             "resume with the same settings (see its config.json)")
+        with torch.no_grad():
+            for name, p in self.field.named_field_arrays():
+                key = f"field.{name}"
+                if key not in data.tensors:
+                    raise ValueError(f"{folder / 'state.safetensors'}: tensor {key!r} missing")
+                p.copy_(data.tensors[key].to(p.device))
+        ckpt.load_optimizer(self.optimizer, {k: v.to(self.device) if k.startswith("optim.") and not k.endswith(".step")
+                                             else v for k, v in data.tensors.items()}, data.meta["param_groups"])
+        self.prior.load_adapter_state({k[len("adapter."):]: v for k, v in data.tensors.items() if k.startswith("adapter.")})
+        ckpt.restore_rng(self.generator, data.tensors, data.meta["rng"])
+        self.step = int(data.meta["step"])
+        self.stage1_done = bool(data.meta["stage1_done"])
+        log = self.run_dir / "log.jsonl"
+        if log.exists():  # keep the log lines up to the checkpoint, drop those of the lost steps
+            kept = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+            kept = [r for r in kept if r["stage"] == 1 or r["step"] < self.step]
+            log.write_text("".join(json.dumps(r) + "\n" for r in kept))
+            self.records = kept
+        return folder
+
+    # ------------------------------------------------------------------ the whole run
+    def run(self, resume: Path | None = None, stop_after: int | None = None) -> TrainResult:
+        """Stages 1–3 and export; ``stop_after`` stops stage 2 early (with a checkpoint).
+
+        Returns:
+            :class:`TrainResult`; ``asset`` is None when stopped early.
+        """
+        start = time.perf_counter()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.config.save(self.run_dir / "config.json")
+        if resume is not None:
+            self.load_checkpoint(Path(resume))
+        elif (self.run_dir / "log.jsonl").exists():
+            (self.run_dir / "log.jsonl").unlink()
+        self.stage1()
+        self.train(stop_after=stop_after)
+        recovery = None
+        with torch.no_grad():
+            recovery = self.recovery_error(deform(self.field, self.canonical, self.times).means)
+        if self.step < self.config.train.iters:
+            return TrainResult(None, self.run_dir, self.records, recovery, self.step, time.perf_counter() - start)
+        if self.refine is not None:
+            self.refine(self)
+        preview = self.write_preview(self.run_dir / "preview.gif")
+        asset = self.export()
+        return TrainResult(asset, self.run_dir, self.records, recovery, self.step, time.perf_counter() - start, preview)
+
+    def export(self) -> SplatAsset:
+        """The trained motion on the input's canonical splats, in the input's coordinates."""
+        from .export import build_asset
+
+        gc = self.config.guidance
+        provenance = {"tool": "animus3d animate", "prior": self.config.prior, "prompt": gc.prompt,
+                      "stage2_steps": self.step, "prior_description": self.prior.describe()}
+        return build_asset(self.source.splats, self.field.to_field(), self.transform, self.source.metadata,
+                           self.config.train.fps, provenance)
+
+
+def save_outputs(asset: SplatAsset, paths: list[Path], config: RunConfig) -> tuple[list[Path], dict[str, str]]:
+    """Save ``asset`` to every path through :func:`animus3d_io.save`, writing ``<path>.config.json`` beside each.
+
+    Returns:
+        ``(written paths, {path: error message})``: a format that fails (or whose module is not
+        there yet) is reported, not raised, so the other formats are still written.
+    """
+    import animus3d_io
+
+    written: list[Path] = []
+    failures: dict[str, str] = {}
+    for p in paths:
+        p = Path(p)
+        try:
+            written.extend(animus3d_io.save(asset, p))
+        except Exception as exc:  # noqa: BLE001 - report every format's failure, keep writing the others
+            failures[str(p)] = f"{type(exc).__name__}: {exc}"
+            continue
+        config.save(p.with_name(p.name + ".config.json"))
+    return written, failures

@@ -1,0 +1,40 @@
+"""Shared pytest fixtures: random assets, and the third-party fixture files in ../shared."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.strategies import random_asset
+
+THIRD_PARTY = Path(__file__).resolve().parents[2] / "shared/fixtures/third_party"
+"""Real files written by other software (see its README); absent outside the workspace."""
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded numpy generator."""
+    return np.random.default_rng(0)
+
+
+@pytest.fixture
+def make_asset() -> Callable[..., object]:
+    """``make_asset(seed=0, n=16, sh_degree=1, frames=0, extras=False)`` → a random SplatAsset."""
+    return random_asset
+
+
+def third_party_file(name: str) -> Path:
+    """Path of a third-party fixture, or skip the test with the reason when it is absent."""
+    path = THIRD_PARTY / name
+    if not path.exists():
+        pytest.skip(f"third-party fixture {path} is absent (it lives in the shared workspace folder)")
+    return path
+
+
+@pytest.fixture
+def donut_ply() -> Path:
+    """The Mip-Splatting donut: 45,624 splats, SH degree 0, no normals, binary little-endian."""
+    return third_party_file("donut_mipsplatting_sh0.ply")

@@ -1,0 +1,107 @@
+"""End to end: a tiny run writes USD and GLB that animus3d_io reads back, checkpoints hold only
+safetensors and JSON, and resuming reproduces the uninterrupted run bit for bit (CPU)."""
+
+from __future__ import annotations
+
+import importlib
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import animus3d_io
+from animus3d_train.checkpoint import find_checkpoint
+from animus3d_train.config import RunConfig
+from animus3d_train.trainer import Trainer, save_outputs
+
+from ._trainer_scenes import post_and_arm, tiny_config
+
+
+def _format_available(module: str) -> str | None:
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        return f"{module} is not importable yet ({exc})"
+    return None
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    root = tmp_path_factory.mktemp("e2e")
+    config = tiny_config(iters=6, checkpoint_every=3, preview_every=3, adapter_iters=4)
+    result = Trainer(config, post_and_arm(120), root / "run", quiet=True).run()
+    return config, result, root
+
+
+@pytest.mark.parametrize("suffix, module", [(".usdc", "animus3d_io.formats.usd"), (".glb", "animus3d_io.formats.gltf")])
+def test_tiny_run_writes_a_file_animus3d_io_reads_back(finished, suffix, module):
+    reason = _format_available(module)
+    if reason:
+        pytest.skip(reason)
+    config, result, root = finished
+    out = root / f"walk{suffix}"
+    written, failures = save_outputs(result.asset, [out], config)
+    assert not failures, failures
+    assert out in written and out.exists()
+    assert (root / f"walk{suffix}.config.json").exists()
+    back = animus3d_io.load(out)
+    if back.metadata.frame.code != result.asset.metadata.frame.code:  # e.g. USD is Y-up, the input RDF
+        from animus3d_io.transforms import convert_frame
+
+        back = convert_frame(back, result.asset.metadata.frame)
+    assert back.count == result.asset.count
+    baked_in = result.asset.baked_motion()
+    baked_out = back.baked_motion()
+    assert baked_out is not None and baked_out.num_frames == config.train.frames
+    np.testing.assert_allclose(baked_out.offsets, baked_in.offsets, atol=1e-5)
+    np.testing.assert_allclose(back.splats.means, result.asset.splats.means, atol=1e-6)
+
+
+def test_run_folder_holds_log_previews_and_safe_checkpoints(finished):
+    config, result, _ = finished
+    run = result.run_dir
+    assert RunConfig.load(run / "config.json").to_json() == config.to_json()
+    lines = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in lines if r["stage"] == 2] == list(range(6))
+    assert {"loss_msd", "loss_tv", "loss_arap", "t", "grad_norm", "recovery_error"} <= set(lines[-1])
+    assert (run / "previews" / "step_000003.gif").exists() and (run / "preview.gif").exists()
+    folder = find_checkpoint(run)
+    assert folder.name == "step_000003"
+    assert sorted(p.name for p in folder.iterdir()) == ["config.json", "state.json", "state.safetensors"]
+    # the exported field is mapped back to the asset's coordinates and agrees with its baked frames
+    motion = result.asset.motion
+    assert motion.kind == "field"
+    assert motion.cache_problems(result.asset.splats) == []
+
+
+def test_resume_is_bit_identical(tmp_path):
+    asset = post_and_arm(120)
+    config = tiny_config(iters=6, checkpoint_every=0, adapter_iters=4)
+    whole = Trainer(config, asset, tmp_path / "whole", quiet=True)
+    whole.run()
+    cut = Trainer(config, asset, tmp_path / "cut", quiet=True)
+    first = cut.run(stop_after=3)
+    assert first.asset is None and first.steps == 3
+    resumed = Trainer(config, asset, tmp_path / "cut", quiet=True)
+    second = resumed.run(resume=tmp_path / "cut")
+    assert second.steps == 6
+    for (name, a), (_, b) in zip(whole.field.named_field_arrays(), resumed.field.named_field_arrays()):
+        assert torch.equal(a, b), f"field array {name} differs after resume"
+    sa, sb = whole.optimizer.state_dict()["state"], resumed.optimizer.state_dict()["state"]
+    for k in sa:
+        for key in sa[k]:
+            assert torch.equal(sa[k][key], sb[k][key]), f"AdamW state {k}.{key} differs"
+    assert torch.equal(whole.generator.get_state(), resumed.generator.get_state())
+    log_whole = [json.loads(x) for x in (tmp_path / "whole" / "log.jsonl").read_text().splitlines()]
+    log_cut = [json.loads(x) for x in (tmp_path / "cut" / "log.jsonl").read_text().splitlines()]
+    assert log_whole == log_cut
+
+
+def test_resume_refuses_a_different_config(tmp_path):
+    asset = post_and_arm(60)
+    config = tiny_config(iters=4, adapter_iters=0)
+    Trainer(config, asset, tmp_path / "a", quiet=True).run(stop_after=2)
+    other = config.replace(train=config.train.__class__(**{**config.train.__dict__, "seed": 1}))
+    with pytest.raises(ValueError, match=r"config differs from this run's in \['train'\]"):
+        Trainer(other, asset, tmp_path / "a", quiet=True).run(resume=tmp_path / "a")

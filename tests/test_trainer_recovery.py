@@ -1,0 +1,38 @@
+"""With the reference prior (an exact Gaussian denoiser, NOT a video model), MSD recovers a known
+motion; with its sign flipped it moves away from it."""
+
+from __future__ import annotations
+
+import pytest
+
+from animus3d_train import guidance
+from animus3d_train.trainer import Trainer
+
+from ._trainer_scenes import post_and_arm, tiny_config
+
+RECOVERY_BOUND = 0.25
+"""Stated bound: after 100 steps the mean distance of the moved splats to their ground-truth
+positions is below 25 % of the ground-truth displacement (measured: ≈ 0.11 – 0.15)."""
+
+
+def _run(tmp_path, iters, name):
+    trainer = Trainer(tiny_config(iters=iters, motion="translate"), post_and_arm(300), tmp_path / name, quiet=True)
+    return trainer.run()
+
+
+def test_msd_recovers_a_translation(tmp_path):
+    result = _run(tmp_path, 100, "ok")
+    rec = result.recovery
+    assert rec is not None and rec["baseline"] == pytest.approx(0.1, rel=1e-3)
+    assert rec["relative"] < RECOVERY_BOUND, rec
+    errors = [r["recovery_error"] for r in result.records if r["stage"] == 2]
+    assert errors[-1] < 0.5 * errors[0]
+
+
+def test_flipped_msd_sign_makes_the_error_worse(tmp_path, monkeypatch):
+    monkeypatch.setattr(guidance.msd, "motion_direction", lambda eps_dynamic, eps_static: eps_static - eps_dynamic)
+    result = _run(tmp_path, 30, "flipped")
+    rec = result.recovery
+    assert rec["relative"] > 1.0, rec  # further from the truth than not moving at all
+    errors = [r["recovery_error"] for r in result.records if r["stage"] == 2]
+    assert errors[-1] > errors[0]

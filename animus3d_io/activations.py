@@ -17,12 +17,8 @@ _F32_BELOW_ONE = float(np.nextafter(np.float32(1.0), np.float32(0.0)))
 def sigmoid(raw: np.ndarray) -> np.ndarray:
     """Logistic function in float64, returned as float32 (numerically stable for large |x|)."""
     x = np.asarray(raw, dtype=np.float64)
-    out = np.empty_like(x)
-    pos = x >= 0
-    out[pos] = 1.0 / (1.0 + np.exp(-x[pos]))
-    ex = np.exp(x[~pos])
-    out[~pos] = ex / (1.0 + ex)
-    return out.astype(np.float32)
+    e = np.exp(-np.abs(x))  # exp(-x) for x >= 0 and exp(x) for x < 0: never overflows
+    return (np.where(x >= 0, 1.0, e) / (1.0 + e)).astype(np.float32)
 
 
 def logit(alpha: np.ndarray) -> np.ndarray:
@@ -51,9 +47,10 @@ def normalize_quats(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         are left as they are and flagged in the mask, so the caller can report them.
     """
     q = np.asarray(raw, dtype=np.float64)
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    bad = ~(np.isfinite(norm[..., 0]) & (norm[..., 0] > 0))
-    safe = np.where(bad[..., None], 1.0, norm)
+    sq = q * q
+    norm = np.sqrt(((sq[..., 0] + sq[..., 1]) + sq[..., 2]) + sq[..., 3])  # linalg.norm's order
+    bad = ~(np.isfinite(norm) & (norm > 0))
+    safe = np.where(bad, 1.0, norm)[..., None]
     return (q / safe).astype(np.float32), bad
 
 

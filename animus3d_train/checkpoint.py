@@ -45,8 +45,12 @@ def capture_rng(generator: torch.Generator) -> tuple[dict[str, torch.Tensor], di
     }
     py = random.getstate()
     meta = {
-        "numpy": {"kind": np_state[0], "pos": int(np_state[2]), "has_gauss": int(np_state[3]),
-                  "cached_gaussian": float(np_state[4])},
+        "numpy": {
+            "kind": np_state[0],
+            "pos": int(np_state[2]),
+            "has_gauss": int(np_state[3]),
+            "cached_gaussian": float(np_state[4]),
+        },
         "python": {"version": py[0], "state": list(py[1]), "gauss_next": py[2]},
     }
     return tensors, meta
@@ -75,7 +79,9 @@ def optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch
     return tensors, groups
 
 
-def load_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], groups: list[dict[str, Any]]) -> None:
+def load_optimizer(
+    optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], groups: list[dict[str, Any]]
+) -> None:
     """Restore what :func:`optimizer_tensors` captured (scalar ``step`` tensors keep their shape)."""
     template = optimizer.state_dict()
     state: dict[int, dict[str, torch.Tensor]] = {}
@@ -93,11 +99,15 @@ def load_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Te
             g["betas"] = tuple(g["betas"])
         fixed.append(g)
     if len(groups) != len(template["param_groups"]):
-        raise ValueError(f"checkpoint: {len(groups)} optimizer groups, the optimizer has {len(template['param_groups'])}")
+        raise ValueError(
+            f"checkpoint: {len(groups)} optimizer groups, the optimizer has {len(template['param_groups'])}"
+        )
     optimizer.load_state_dict({"state": state, "param_groups": fixed})
 
 
-def write_checkpoint(folder: Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any], config_json: dict[str, Any]) -> Path:
+def write_checkpoint(
+    folder: Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any], config_json: dict[str, Any]
+) -> Path:
     """Write a checkpoint folder atomically (files go to ``<folder>.tmp`` first, then renamed)."""
     folder = Path(folder)
     tmp = folder.with_name(folder.name + ".tmp")

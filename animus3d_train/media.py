@@ -37,7 +37,9 @@ def write_gif(frames: Any, path: Path, fps: float = 8.0, scale: int = 1) -> Path
     return path
 
 
-def plot_loss_curves(records: Sequence[dict[str, Any]], path: Path, keys: Sequence[str] | None = None) -> tuple[Path, str]:
+def plot_loss_curves(
+    records: Sequence[dict[str, Any]], path: Path, keys: Sequence[str] | None = None
+) -> tuple[Path, str]:
     """A PNG of the logged loss terms against the step, one panel per term.
 
     Uses matplotlib when installed, else draws simple polylines with PIL.
@@ -48,8 +50,11 @@ def plot_loss_curves(records: Sequence[dict[str, Any]], path: Path, keys: Sequen
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if keys is None:
-        keys = [k for k in ("loss", "loss_msd", "loss_tv", "loss_arap", "grad_norm", "recovery_error")
-                if any(k in r for r in records)]
+        keys = [
+            k
+            for k in ("loss", "loss_msd", "loss_tv", "loss_arap", "grad_norm", "recovery_error")
+            if any(k in r for r in records)
+        ]
     series = {k: [(r["step"], float(r[k])) for r in records if k in r] for k in keys}
     try:
         import matplotlib

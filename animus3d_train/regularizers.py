@@ -43,7 +43,7 @@ def knn_indices(points: torch.Tensor, k: int, chunk: int = 4096) -> torch.Tensor
     out = []
     with torch.no_grad():
         for start in range(0, n, chunk):
-            block = points[start:start + chunk]
+            block = points[start : start + chunk]
             d = torch.cdist(block, points)
             rows = torch.arange(block.shape[0], device=points.device)
             d[rows, rows + start] = float("inf")
@@ -104,7 +104,9 @@ class ARAPRegularizer:
     def __call__(self, positions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """The ARAP energy of ``positions`` ``[T, N, 3]`` (scalar, differentiable in positions)."""
         if positions.ndim != 3 or positions.shape[1:] != self.canonical.shape:
-            raise ValueError(f"ARAP: positions shape {tuple(positions.shape)}: expected [T, {self.canonical.shape[0]}, 3]")
+            raise ValueError(
+                f"ARAP: positions shape {tuple(positions.shape)}: expected [T, {self.canonical.shape[0]}, 3]"
+            )
         j = self._anchors(generator)
         nb = self.neighbours[j]  # [M, K]
         rest = self.canonical[j][:, None, :] - self.canonical[nb]  # [M, K, 3]  p_j^c − p_k^c

@@ -93,8 +93,13 @@ def choose_backend(name: str, device: torch.device) -> str:
     return "torch"
 
 
-def build_prior(config: RunConfig, render_video: Callable[[SplatTensors, Cameras], torch.Tensor],
-                canonical: SplatTensors, times: torch.Tensor, transform: NormalizeTransform) -> VideoPrior:
+def build_prior(
+    config: RunConfig,
+    render_video: Callable[[SplatTensors, Cameras], torch.Tensor],
+    canonical: SplatTensors,
+    times: torch.Tensor,
+    transform: NormalizeTransform,
+) -> VideoPrior:
     """The prior the config names (``reference`` or ``modelscope``).
 
     Raises:
@@ -110,8 +115,10 @@ def build_prior(config: RunConfig, render_video: Callable[[SplatTensors, Cameras
         amplitude = opts.pop("amplitude", None)
         known = {"sigma", "text_leak", "appearance_bias"}
         if set(opts) - known:
-            raise ValueError(f"reference prior: unknown options {sorted(set(opts) - known)}; "
-                             f"known: motion ({', '.join(MOTIONS)}), amplitude, {', '.join(sorted(known))}")
+            raise ValueError(
+                f"reference prior: unknown options {sorted(set(opts) - known)}; "
+                f"known: motion ({', '.join(MOTIONS)}), amplitude, {', '.join(sorted(known))}"
+            )
         base = motion_by_name(motion_name)
         motion = base if amplitude is None else (lambda m, u, up: base(m, u, up, amplitude=float(amplitude)))
         t0, t1 = float(times[0]), float(times[-1])
@@ -125,7 +132,8 @@ def build_prior(config: RunConfig, render_video: Callable[[SplatTensors, Cameras
         except ImportError:
             raise NotImplementedError(
                 "the ModelScope prior arrives in a later issue; use --prior reference "
-                "(an exact Gaussian denoiser for testing, NOT a video model)") from None
+                "(an exact Gaussian denoiser for testing, NOT a video model)"
+            ) from None
         return modelscope.build(config)  # pragma: no cover - later issue
     raise ValueError(f"prior {config.prior!r}: must be 'reference' or 'modelscope'")
 
@@ -142,8 +150,14 @@ class Trainer:
             arrives in a later issue; None skips stage 3).
     """
 
-    def __init__(self, config: RunConfig, asset: SplatAsset, run_dir: Path, quiet: bool = False,
-                 refine: Callable[[Trainer], None] | None = None) -> None:
+    def __init__(
+        self,
+        config: RunConfig,
+        asset: SplatAsset,
+        run_dir: Path,
+        quiet: bool = False,
+        refine: Callable[[Trainer], None] | None = None,
+    ) -> None:
         self.config = config
         self.source = asset
         self.run_dir = Path(run_dir)
@@ -158,11 +172,16 @@ class Trainer:
 
         normalised, self.transform = normalize_to_unit_box(asset.splats, asset.metadata.frame)
         self.camera = config.camera.replace(
-            width=tc.resolution, height=tc.resolution, up=self.transform.up, front=self.transform.front,
-            object_radius=self.transform.bounding_radius)
+            width=tc.resolution,
+            height=tc.resolution,
+            up=self.transform.up,
+            front=self.transform.front,
+            object_radius=self.transform.bounding_radius,
+        )
         lo, hi = bounds_for(normalised.means, margin=FIELD_MARGIN)
-        self.field_config = config.field.replace(bounds_min=lo, bounds_max=hi, time_range=(0.0, tc.duration),
-                                                 frames=tc.frames)
+        self.field_config = config.field.replace(
+            bounds_min=lo, bounds_max=hi, time_range=(0.0, tc.duration), frames=tc.frames
+        )
         self.times = torch.tensor(self.field_config.frame_times(tc.frames), dtype=torch.float32, device=self.device)
         self.canonical = SplatTensors.from_splats(normalised, device=self.device)
         self.background = torch.tensor(config.render.background, dtype=torch.float32, device=self.device)
@@ -170,9 +189,14 @@ class Trainer:
         self.field = TorchMotionField(self.field_config).to(self.device)
         oc = config.optim
         self.optimizer = torch.optim.AdamW(
-            [{"params": self.field.grid_parameters(), "lr": oc.grid_lr, "name": "grid"},
-             {"params": self.field.mlp_parameters(), "lr": oc.mlp_lr, "name": "mlp"}],
-            betas=oc.betas, eps=oc.eps, weight_decay=oc.weight_decay)
+            [
+                {"params": self.field.grid_parameters(), "lr": oc.grid_lr, "name": "grid"},
+                {"params": self.field.mlp_parameters(), "lr": oc.mlp_lr, "name": "mlp"},
+            ],
+            betas=oc.betas,
+            eps=oc.eps,
+            weight_decay=oc.weight_decay,
+        )
         rc = config.regularizers
         self.arap = ARAPRegularizer(self.canonical.means[0], rc.arap_neighbours, rc.arap_subset)
         self.prior = build_prior(config, self.render_video, self.canonical, self.times, self.transform)
@@ -191,8 +215,9 @@ class Trainer:
 
     def render_video(self, splats: SplatTensors, cameras: Cameras) -> torch.Tensor:
         """``[B, T, H, W, 3]`` renders over the configured background (T = splats' frames)."""
-        return render(splats, cameras, self.background, backend=self.backend,
-                      sh_degree=self.config.render.sh_degree).images
+        return render(
+            splats, cameras, self.background, backend=self.backend, sh_degree=self.config.render.sh_degree
+        ).images
 
     def static_video(self, cameras: Cameras) -> torch.Tensor:
         """The canonical render repeated over the T frames, ``[B, T, H, W, 3]``, no gradient."""
@@ -223,7 +248,11 @@ class Trainer:
             self.stage1_done = True
             return []
         cond = PriorCondition(gc.resolved_static_prompt, 1.0, "static", "lora")
-        lr = self.prior.adapter_lr if getattr(self.prior, "adapter_lr", None) is not None else self.config.optim.adapter_lr
+        lr = (
+            self.prior.adapter_lr
+            if getattr(self.prior, "adapter_lr", None) is not None
+            else self.config.optim.adapter_lr
+        )
 
         def sample(generator: torch.Generator) -> tuple[torch.Tensor, Cameras]:
             cams = sample_orbit(self.camera, generator).to(self.device)
@@ -257,8 +286,17 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_(self.field.parameters(), cfg.optim.grad_clip)
         self.optimizer.step()
         self.step += 1
-        record = {"stage": 2, "step": k, "t": t, "loss": float(loss.detach()), "loss_msd": float(out.loss.detach()),
-                  "loss_tv": float(tv.detach()), "loss_arap": float(arap.detach()), "grad_norm": out.grad_norm, **out.terms}
+        record = {
+            "stage": 2,
+            "step": k,
+            "t": t,
+            "loss": float(loss.detach()),
+            "loss_msd": float(out.loss.detach()),
+            "loss_tv": float(tv.detach()),
+            "loss_arap": float(arap.detach()),
+            "grad_norm": out.grad_norm,
+            **out.terms,
+        }
         rec = self.recovery_error(moving.means)
         if rec is not None:
             record["recovery_error"] = rec["error"]
@@ -272,8 +310,9 @@ class Trainer:
         if not self.quiet and end > self.step:
             from tqdm import tqdm
 
-            bar = tqdm(total=end, initial=self.step, desc="stage 2: motion score distillation", leave=False,
-                       dynamic_ncols=True)
+            bar = tqdm(
+                total=end, initial=self.step, desc="stage 2: motion score distillation", leave=False, dynamic_ncols=True
+            )
         while self.step < end:
             record = self.train_step()
             if record["step"] % tc.log_every == 0 or self.step == end:
@@ -300,7 +339,9 @@ class Trainer:
 
     def write_preview(self, path: Path) -> Path:
         """Write the current motion as a GIF."""
-        return write_gif(self.preview_frames(), path, fps=self.config.train.fps, scale=max(1, 128 // self.camera.height))
+        return write_gif(
+            self.preview_frames(), path, fps=self.config.train.fps, scale=max(1, 128 // self.camera.height)
+        )
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self) -> Path:
@@ -311,8 +352,14 @@ class Trainer:
         tensors.update({f"adapter.{k}": v for k, v in self.prior.adapter_state().items()})
         rng_tensors, rng_meta = ckpt.capture_rng(self.generator)
         tensors.update(rng_tensors)
-        meta = {"step": self.step, "stage": 2, "stage1_done": self.stage1_done, "rng": rng_meta,
-                "param_groups": groups, "transform": self.transform.to_json()}
+        meta = {
+            "step": self.step,
+            "stage": 2,
+            "stage1_done": self.stage1_done,
+            "rng": rng_meta,
+            "param_groups": groups,
+            "transform": self.transform.to_json(),
+        }
         folder = self.run_dir / "checkpoints" / f"step_{self.step:06d}"
         return ckpt.write_checkpoint(folder, tensors, meta, self.config.to_json())
 
@@ -323,17 +370,27 @@ class Trainer:
         saved = RunConfig.from_json(json.loads((folder / "config.json").read_text()))
         if saved.to_json() != self.config.to_json():
             changed = [k for k, v in saved.to_json().items() if self.config.to_json().get(k) != v]
-            raise ValueError(f"{folder}: the checkpoint's config differs from this run's in {changed}; "
-                             "resume with the same settings (see its config.json)")
+            raise ValueError(
+                f"{folder}: the checkpoint's config differs from this run's in {changed}; "
+                "resume with the same settings (see its config.json)"
+            )
         with torch.no_grad():
             for name, p in self.field.named_field_arrays():
                 key = f"field.{name}"
                 if key not in data.tensors:
                     raise ValueError(f"{folder / 'state.safetensors'}: tensor {key!r} missing")
                 p.copy_(data.tensors[key].to(p.device))
-        ckpt.load_optimizer(self.optimizer, {k: v.to(self.device) if k.startswith("optim.") and not k.endswith(".step")
-                                             else v for k, v in data.tensors.items()}, data.meta["param_groups"])
-        self.prior.load_adapter_state({k[len("adapter."):]: v for k, v in data.tensors.items() if k.startswith("adapter.")})
+        ckpt.load_optimizer(
+            self.optimizer,
+            {
+                k: v.to(self.device) if k.startswith("optim.") and not k.endswith(".step") else v
+                for k, v in data.tensors.items()
+            },
+            data.meta["param_groups"],
+        )
+        self.prior.load_adapter_state(
+            {k[len("adapter.") :]: v for k, v in data.tensors.items() if k.startswith("adapter.")}
+        )
         ckpt.restore_rng(self.generator, data.tensors, data.meta["rng"])
         self.step = int(data.meta["step"])
         self.stage1_done = bool(data.meta["stage1_done"])
@@ -377,10 +434,21 @@ class Trainer:
         from .export import build_asset
 
         gc = self.config.guidance
-        provenance = {"tool": "animus3d animate", "prior": self.config.prior, "prompt": gc.prompt,
-                      "stage2_steps": self.step, "prior_description": self.prior.describe()}
-        return build_asset(self.source.splats, self.field.to_field(), self.transform, self.source.metadata,
-                           self.config.train.fps, provenance)
+        provenance = {
+            "tool": "animus3d animate",
+            "prior": self.config.prior,
+            "prompt": gc.prompt,
+            "stage2_steps": self.step,
+            "prior_description": self.prior.describe(),
+        }
+        return build_asset(
+            self.source.splats,
+            self.field.to_field(),
+            self.transform,
+            self.source.metadata,
+            self.config.train.fps,
+            provenance,
+        )
 
 
 def save_outputs(asset: SplatAsset, paths: list[Path], config: RunConfig) -> tuple[list[Path], dict[str, str]]:

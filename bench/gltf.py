@@ -108,9 +108,9 @@ def main() -> None:
             print(f"  ours PLY→GLB         {t_ply_glb:7.3f} s   (splat-transform not installed: no ratio)")
         if args.frames:
             anim = make_asset(args.n, args.frames)
-            t_raw_a = timed(lambda: raw_write(anim, raw), 1)
-            t_anim = timed(lambda: animus3d_io.save(anim, glb, validate=False), 1, glb)
-            t_anim_read = timed(lambda: animus3d_io.load(glb), 1)
+            t_raw_a = timed(lambda: raw_write(anim, raw), args.repeat, raw)
+            t_anim = timed(lambda: animus3d_io.save(anim, glb, validate=False), args.repeat, glb)
+            t_anim_read = timed(lambda: animus3d_io.load(glb), args.repeat)
             print(f"  morph, {args.frames} frames: write {t_anim:.3f} s ({t_anim / t_raw_a:.2f}x raw), "
                   f"read {t_anim_read:.3f} s, {glb.stat().st_size / 2**20:.1f} MiB")
 

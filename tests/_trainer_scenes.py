@@ -34,15 +34,18 @@ def post_and_arm(n: int = 300, seed: int = 0) -> SplatAsset:
 
 def tiny_config(iters: int = 100, motion: str = "translate", **train: object) -> RunConfig:
     """A run that takes seconds on one CPU core: T=4 frames at 32², a 8³×4 field."""
-    tc = dict(iters=iters, adapter_iters=40, frames=4, resolution=32, checkpoint_every=0, preview_every=0,
-              seed=0, threads=1)
+    tc = dict(
+        iters=iters, adapter_iters=40, frames=4, resolution=32, checkpoint_every=0, preview_every=0, seed=0, threads=1
+    )
     tc.update(train)
     return RunConfig(
         train=TrainConfig(**tc),
         guidance=GuidanceConfig(prompt="a sliding post", cfg_scale=1.0),
         regularizers=RegularizerConfig(tv_weight=0.0, arap_weight=0.0, arap_subset=128),
         optim=OptimConfig(grid_lr=1e-2, mlp_lr=1e-3),
-        field=MotionFieldConfig(grid=GridConfig(resolution=(8, 8, 8, 4), multires=(1,), features=8),
-                                mlp=MLPConfig(trunk_width=32, head_width=32)),
+        field=MotionFieldConfig(
+            grid=GridConfig(resolution=(8, 8, 8, 4), multires=(1,), features=8),
+            mlp=MLPConfig(trunk_width=32, head_width=32),
+        ),
         prior_options={"motion": motion},
     )

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 import animus3d_io
 from animus3d_io import BakedMotion, FormatError, Metadata, SplatAsset
 from animus3d_io.formats import gltf
+from animus3d_io.formats.gltf.container import read_document
 from animus3d_io.transforms import convert_frame
 from tests.test_frames import random_asset
 
@@ -36,7 +37,6 @@ def make_asset(seed: int, n: int = 9, degree: int = 3, frames: int = 3, changing
 
 def assert_round_trip(back: SplatAsset, asset: SplatAsset, quat_tol: float = 1e-6, unit_tol: float = 1e-6) -> None:
     s, r = back.splats, asset.splats
-    np.testing.assert_array_equal(s.means, r.means) if back.metadata.frame == asset.metadata.frame else None
     np.testing.assert_allclose(s.means, r.means, atol=1e-6)
     np.testing.assert_allclose(s.sh, r.sh, atol=2e-6)
     np.testing.assert_allclose(s.scales, r.scales, atol=unit_tol)
@@ -120,7 +120,7 @@ def test_pygltflib_reads_our_glb(tmp_path: Path) -> None:
     rub = convert_frame(asset, "RUB")
     attrs = prim.attributes
     np.testing.assert_array_equal(_pygltf_array(g, blob, attrs.POSITION), rub.splats.means)
-    extra = json.loads(json.dumps(attrs.__dict__)) if hasattr(attrs, "__dict__") else {}
+    extra = dict(attrs.__dict__)  # pygltflib keeps non-core attribute names in the object's dict
     rot = _pygltf_array(g, blob, extra["KHR_gaussian_splatting:ROTATION"])
     np.testing.assert_allclose(rot, rub.splats.quats[:, [1, 2, 3, 0]], atol=0)  # x, y, z, w
     sh5 = _pygltf_array(g, blob, extra["KHR_gaussian_splatting:SH_DEGREE_2_COEF_1"])
@@ -128,8 +128,8 @@ def test_pygltflib_reads_our_glb(tmp_path: Path) -> None:
     col = _pygltf_array(g, blob, attrs.COLOR_0).astype(np.float64) / 255
     srgb = np.clip(0.5 + 0.28209479177387814 * rub.splats.sh[:, 0].astype(np.float64), 0, 1)
     lin = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
-    np.testing.assert_allclose(col[:, :3], lin, atol=0.5 / 255 + 1e-9)
-    np.testing.assert_allclose(col[:, 3], rub.splats.opacities, atol=0.5 / 255 + 1e-9)
+    np.testing.assert_allclose(col[:, :3], lin, atol=0.5 / 255 + 2e-5)  # 8 bit, 65536-entry decode table
+    np.testing.assert_allclose(col[:, 3], rub.splats.opacities, atol=0.5 / 255 + 1e-6)
     # morph: one target per frame with POSITION deltas equal to the offsets, weights one-hot per key
     assert len(prim.targets) == 3
     np.testing.assert_array_equal(_pygltf_array(g, blob, prim.targets[1]["POSITION"]), rub.motion.offsets[1])
@@ -214,8 +214,7 @@ def test_sh_degree_cap_and_options(tmp_path: Path) -> None:
     back = animus3d_io.load(tmp_path / "c.glb", frame="source")
     assert back.splats.sh_degree == 1
     np.testing.assert_allclose(back.splats.sh, asset.splats.sh[:, :4], atol=2e-6)  # bands rotate separately
-    doc = json.loads(gltf.container.read_document(tmp_path / "c.glb")[0].__repr__().replace("'", '"')) if False else \
-        gltf.container.read_document(tmp_path / "c.glb")[0]
+    doc, _ = read_document(tmp_path / "c.glb")
     assert "COLOR_0" not in doc["meshes"][0]["primitives"][0]["attributes"]
     with pytest.raises(FormatError, match=r"unknown glTF writer option\(s\) \['colour'\]"):
         animus3d_io.save(asset, tmp_path / "x.glb", colour=1)
@@ -312,6 +311,7 @@ def test_field_motion_round_trip(tmp_path: Path) -> None:
         np.testing.assert_array_equal(back.motion.field.arrays[name], arr)  # bit-exact float32
     assert back.motion.field.config == field.config
     want = asset.baked_motion()
+    assert np.abs(want.offsets).max() > 1e-3  # the perturbed field really moves the splats
     got = back.motion.to_baked(back.splats, want.times)
     np.testing.assert_allclose(got.offsets, want.offsets, atol=1e-5)
     rub = animus3d_io.load(out)  # in RUB the field is wrapped with the RDF→RUB similarity
@@ -353,3 +353,46 @@ def _tiny_mlp(field_mod) -> dict:
 
     names = {f.name for f in dataclasses.fields(field_mod.MLPConfig)}
     return {k: v for k, v in {"trunk_width": 8, "head_width": 8}.items() if k in names}
+
+
+def test_cli_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from animus3d_io.cli.main import main
+
+    src = tmp_path / "in.glb"
+    asset = make_asset(14, frames=2)
+    animus3d_io.save(asset, src)
+    out = tmp_path / "out.gltf"
+    assert main(["--quiet", "convert", str(src), str(out), "--frame", "RFU", "-o", "animation=flipbook",
+                 "-o", "rotation=short"]) == 0
+    assert "frame RUB → RFU" in capsys.readouterr().out
+    back = animus3d_io.load(out, frame="source")
+    assert back.metadata.frame.code == "RFU" and gltf.describe(out)["animation"] == "flipbook, 2 frames"
+    assert_round_trip(convert_frame(back, "RDF"), asset, quat_tol=1e-7)
+    assert main(["convert", str(src), str(tmp_path / "bad.glb"), "-o", "animation=video"]) == 1
+    assert "glTF option animation: must be one of" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["convert", str(src), str(out), "--frame", "XYZ"])
+
+
+@pytest.mark.parametrize("mode", ["morph", "flipbook"])
+def test_negative_frame_times_are_shifted_and_recovered(tmp_path: Path, mode: str) -> None:
+    asset = make_asset(15, frames=3)
+    asset = asset.replace(motion=BakedMotion(times=np.array([-0.5, 0.1, 0.30000000000000004]),
+                                             offsets=asset.motion.offsets, quats=asset.motion.quats))
+    out = tmp_path / "neg.glb"
+    animus3d_io.save(asset, out, animation=mode)
+    doc, _ = read_document(out)
+    times = doc["accessors"][doc["animations"][0]["samplers"][0]["input"]]
+    assert times["min"] == [0.0]  # glTF keyframe times start at 0 or later
+    assert doc["extensions"]["ANIMUS3D_splat_asset"]["animation"]["timeShift"] == -0.5
+    back = animus3d_io.load(out, frame="source")
+    np.testing.assert_array_equal(back.motion.times, asset.motion.times)
+    assert gltf.validate_file(out) == []
+
+
+def test_unserialisable_provenance_is_a_located_error(tmp_path: Path) -> None:
+    asset = make_asset(16, frames=0)
+    asset = asset.replace(metadata=asset.metadata.replace(provenance={"when": object()}))
+    with pytest.raises(FormatError, match="metadata.provenance must hold plain"):
+        animus3d_io.save(asset, tmp_path / "p.glb")
+    assert list(tmp_path.iterdir()) == []

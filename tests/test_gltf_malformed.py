@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import animus3d_io
 from animus3d_io import FormatError
@@ -241,3 +243,41 @@ def test_clean_file_and_warnings(tmp_path: Path, good: tuple[dict, bytes]) -> No
     path.write_bytes(pack(doc, good[1]))
     found = gltf.validate_file(path)
     assert [p.severity for p in found] == ["warning"] and "EXT_later" in found[0].message
+
+
+def _paths(node: object, prefix: tuple = ()) -> list[tuple]:
+    out = [prefix] if prefix else []
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out += _paths(v, prefix + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node[:3]):
+            out += _paths(v, prefix + (i,))
+    return out
+
+
+JUNK = [None, -1, 0, 10**9, 2.5, "x", [], {}, [1, 2], True]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_junk_value_gives_a_format_error_or_an_asset(good: tuple[dict, bytes], data: st.DataObject) -> None:
+    """Replacing any JSON value by junk never raises anything but FormatError (and validate_file never raises)."""
+    doc = json.loads(json.dumps(good[0]))
+    path = data.draw(st.sampled_from(_paths(doc)))
+    junk = data.draw(st.sampled_from(JUNK))
+    target = doc
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = junk
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        file = Path(tmp) / "junk.glb"
+        file.write_bytes(pack(doc, good[1]))
+        try:
+            animus3d_io.load(file)
+        except FormatError:
+            pass
+        problems = gltf.validate_file(file)
+        assert isinstance(problems, list)

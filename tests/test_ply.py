@@ -52,10 +52,10 @@ def assert_round_trip(got: Splats, want: Splats) -> None:
         np.testing.assert_array_equal(got.extras[k], v)
 
 
-def assert_raw_layout(path: Path, s: Splats) -> None:
+def assert_raw_layout(path: Path, s: Splats, text: bool = False) -> None:
     """Check a written file with plyfile, independently of our reader: names, types, raw values."""
     data = PlyData.read(str(path))
-    assert data.text is False and data.byte_order == "<"
+    assert data.text is text and (text or data.byte_order == "<")
     v = data["vertex"].data
     names = inria_names(s.sh_degree)
     assert list(v.dtype.names) == names + [n for n in s.extras if n not in ("nx", "ny", "nz")]
@@ -118,10 +118,7 @@ def test_random_assets_round_trip_binary_and_ascii(asset: SplatAsset) -> None:
             assert got.metadata.frame == asset.metadata.frame
             assert got.metadata.color_space == asset.metadata.color_space
             assert got.metadata.name == (asset.metadata.name or path.stem)
-            if not ascii_:
-                assert_raw_layout(path, asset.splats)
-            else:
-                assert PlyData.read(str(path)).text is True
+            assert_raw_layout(path, asset.splats, text=ascii_)
 
 
 @pytest.mark.parametrize("degree", [0, 1, 2, 3])

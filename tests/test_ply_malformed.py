@@ -176,15 +176,18 @@ def test_validate_file_lists_every_problem_with_counts(tmp_path: Path) -> None:
     assert found == {("vertex", None), ("vertex.x", "uchar"), ("vertex.y", "int")}
 
 
-@pytest.mark.parametrize("variant", ["binary_big_endian", "ascii", "crlf header", "trailing comment lines"])
+VARIANTS = {"binary_big_endian": {"fmt": "binary_big_endian"}, "ascii": {"fmt": "ascii"},
+            "crlf header": {"newline": "\r\n"}, "ascii crlf": {"fmt": "ascii", "newline": "\r\n"},
+            "trailing comment lines": {"extra_header": "comment made by hand"}}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
 def test_well_formed_variants_read_the_same_values(variant: str, tmp_path: Path) -> None:
     cols = columns(n=7, names=_rest(24))
     ref = tmp_path / "ref.ply"
     ref.write_bytes(ply_bytes(cols))
-    kw = {"binary_big_endian": {"fmt": "binary_big_endian"}, "ascii": {"fmt": "ascii"},
-          "crlf header": {"newline": "\r\n"}, "trailing comment lines": {"extra_header": "comment made by hand"}}
     other = tmp_path / "other.ply"
-    other.write_bytes(ply_bytes(cols, **kw[variant]))
+    other.write_bytes(ply_bytes(cols, **VARIANTS[variant]))
     a, b = ply.read_splats(ref)[0], ply.read_splats(other)[0]
     assert b.sh_degree == 2 and a.allclose(b, rtol=0, atol=0)
 
@@ -291,7 +294,12 @@ def test_manifest_is_checked_before_writing(tmp_path: Path) -> None:
     asset = asset.replace(metadata=asset.metadata.replace(provenance={"tool": object()}))
     with pytest.raises(FormatError, match=r"seq/sequence\.json: the manifest cannot be written as JSON"):
         animus3d_io.save(asset, tmp_path / "seq")
-    with pytest.raises(FormatError, match=r"sequence\.json: at JSON pointer '/fps': -1 is less than or equal to the minimum of 0"):
+    with pytest.raises(FormatError, match=r"sequence\.json: at JSON pointer '/fps': -1 is less than or equal to the "
+                                          r"minimum of 0"):
         ply_sequence.check_manifest({"format": "animus3d-ply-sequence", "version": 1, "fps": -1, "frames": []},
                                     tmp_path / "sequence.json")
+    bad = random_asset(n=3, frames=2)
+    bad = bad.replace(metadata=bad.metadata.replace(color_space="rec2020"))
+    with pytest.raises(FormatError, match=r"seq/sequence\.json: at JSON pointer '/color_space': 'rec2020' is not"):
+        animus3d_io.save(bad, tmp_path / "seq", validate=False)
     assert not (tmp_path / "seq").exists()

@@ -191,3 +191,20 @@ def test_replacing_a_previous_sequence_drops_its_old_frames(tmp_path: Path) -> N
         animus3d_io.save(random_asset(n=3, frames=2), folder)
     assert animus3d_io.load(folder).motion.num_frames == 2
     assert not (folder / "frame_0003.ply").exists()
+
+
+def test_validate_file_lists_problems_of_every_frame(tmp_path: Path) -> None:
+    folder = tmp_path / "seq"
+    animus3d_io.save(random_asset(n=4, frames=3, sh_degree=0), folder)
+    assert ply_sequence.validate_file(folder) == []
+    for k in (0, 2):
+        frame = ply.read_splats(folder / f"frame_000{k}.ply")[0]
+        raw = frame.means.copy()
+        raw[1, 0] = np.nan
+        ply.write_splats(frame.replace(means=raw), folder / f"frame_000{k}.ply")
+    found = {(p.attribute, p.index) for p in ply_sequence.validate_file(folder)}
+    assert found == {("frame_0000.ply:vertex.x", 1), ("frame_0002.ply:vertex.x", 1)}
+    (folder / "frame_0001.ply").write_bytes(b"")
+    (folder / "canonical.ply").unlink()
+    [problem] = ply_sequence.validate_file(folder)
+    assert problem.attribute == "sequence.json" and "'/canonical'" in problem.message

@@ -18,11 +18,14 @@ from animus3d_train.trainer import deform
 def _random_rotation(g: torch.Generator) -> torch.Tensor:
     q = torch.randn(4, generator=g, dtype=torch.float64)
     w, x, y, z = (q / q.norm()).tolist()
-    return torch.tensor([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ], dtype=torch.float64)
+    return torch.tensor(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ],
+        dtype=torch.float64,
+    )
 
 
 def test_tv3d_equals_brute_force_loop():
@@ -96,9 +99,14 @@ def test_arap_gradient_matches_fixed_rotation_derivative():
 def test_gradients_reach_the_field_never_the_canonical_splats():
     g = torch.Generator().manual_seed(5)
     n = 64
-    cfg = MotionFieldConfig(bounds_min=(-1, -1, -1), bounds_max=(1, 1, 1), time_range=(0.0, 1.0), frames=4,
-                            grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=4),
-                            mlp=MLPConfig(trunk_width=8, head_width=8))
+    cfg = MotionFieldConfig(
+        bounds_min=(-1, -1, -1),
+        bounds_max=(1, 1, 1),
+        time_range=(0.0, 1.0),
+        frames=4,
+        grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=4),
+        mlp=MLPConfig(trunk_width=8, head_width=8),
+    )
     torch.manual_seed(0)
     field = TorchMotionField(cfg)
     with torch.no_grad():  # leave the identity start so every parameter has a gradient path

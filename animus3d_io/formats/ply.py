@@ -99,10 +99,6 @@ class PlyElementHeader:
         """Structured dtype of one binary row (scalar properties only)."""
         return np.dtype([(p.name, byte_order + p.dtype) for p in self.properties])
 
-    def property(self, name: str) -> PlyProperty | None:
-        """The property called ``name``, or None."""
-        return next((p for p in self.properties if p.name == name), None)
-
 
 @dataclass(frozen=True)
 class PlyHeader:
@@ -349,11 +345,18 @@ def _min_row_bytes(element: PlyElementHeader, encoding: str) -> int:
 
 
 # -------------------------------------------------------------------------------------- decoding
+def _as_slice(cols: list[int]) -> slice | np.ndarray:
+    """Consecutive columns as a slice (a view, no copy), others as an index array."""
+    if cols == list(range(cols[0], cols[0] + len(cols))):
+        return slice(cols[0], cols[0] + len(cols))
+    return np.array(cols)
+
+
 class _Decoder:
     """Turns chunks of raw vertex rows into activated splat arrays, checking every value."""
 
     def __init__(self, layout: SplatLayout, row_dtype: np.dtype, n: int, path: Path, collect: bool) -> None:
-        self.layout, self.path, self.collect, self.n = layout, path, collect, n
+        self.layout, self.path, self.collect = layout, path, collect
         bases = {row_dtype.fields[name][0].str[1:] for name in row_dtype.names}
         self.uniform = len(bases) == 1
         if self.uniform:
@@ -367,8 +370,8 @@ class _Decoder:
         self.mean_cols = np.array([col[c] for c in ("x", "y", "z")])
         self.sh_cols = np.array([col[c] for c in layout.sh_columns])
         self.op_col = col["opacity"]
-        self.scale_cols = np.array([col[f"scale_{i}"] for i in range(3)])
-        self.rot_cols = np.array([col[f"rot_{i}"] for i in range(4)])
+        self.scale_cols = _as_slice([col[f"scale_{i}"] for i in range(3)])
+        self.rot_cols = _as_slice([col[f"rot_{i}"] for i in range(4)])
         self.rows = max(256, _CHUNK_BYTES // max(row_dtype.itemsize, 1))
         k = (layout.sh_degree + 1) ** 2
         self.means = np.empty((n, 3), np.float32)
@@ -677,6 +680,7 @@ class _Encoder:
         self.sh_src = np.array([c for c in range(3)] + [kk * 3 + c for c in range(3) for kk in range(1, k)])
         self.rows = max(256, _CHUNK_BYTES // self.dtype.itemsize)
         self.flat = (np.arange(self.rows)[:, None] * (3 * k) + self.sh_src[None, :]).ravel()
+        self.sh_tmp = np.empty((self.rows, self.sh_src.size), np.float32)
 
     def core_block(self, i: int, j: int, out: np.ndarray) -> None:
         """Write the core columns of rows i..j into ``out[:, :14+3(K-1)]`` (float32 ``[n, C]``)."""
@@ -685,7 +689,9 @@ class _Encoder:
         out[:, 0:3] = s.means[i:j]
         for c, name in enumerate(NORMALS):
             out[:, 3 + c] = self.columns[name][i:j] if name in self.columns else 0.0
-        out[:, 6:6 + k3] = np.take(s.sh[i:j].reshape(-1), self.flat[: n * k3], mode="clip").reshape(n, k3)
+        tmp = self.sh_tmp[:n]
+        np.take(s.sh[i:j].reshape(-1), self.flat[: n * k3], out=tmp.reshape(-1), mode="clip")
+        out[:, 6:6 + k3] = tmp
         out[:, 6 + k3] = logit(s.opacities[i:j])
         out[:, 7 + k3:10 + k3] = log_scale(s.scales[i:j])
         out[:, 10 + k3:14 + k3] = s.quats[i:j]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import re
 import warnings
+from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..asset import Metadata, SplatAsset
 from ..atomic import Stage
-from ..errors import FormatError
+from ..errors import FormatError, Problem
 from ..frame import CoordinateFrame, as_frame
 from ..motion import BakedMotion
 from ..progress import progress
@@ -203,6 +204,30 @@ def read(path: str | Path, *, frame: CoordinateFrame | str | None = None, varyin
         frames.append(splats)
     motion = _baked(frames, canon, entries) if frames else None
     return SplatAsset(canon, motion, _metadata(data, folder, frame))
+
+
+def validate_file(path: str | Path) -> list[Problem]:
+    """Format-level problems of a sequence: the manifest, its files, and every PLY's own problems.
+
+    Each PLY problem's attribute is prefixed with its file name (``frame_0003.ply:vertex.x``).
+    """
+    try:
+        folder, manifest = _locate(Path(path))
+        data = _load_json(manifest)
+        check_manifest(data, manifest)
+        _check_files(folder, manifest, data)
+    except FormatError as exc:
+        return [Problem("sequence.json", exc.index, exc.value, exc.reason)]
+    names = ([data["canonical"]] if data.get("canonical") else []) + [e["file"] for e in data["frames"]]
+    out = []
+    for name in names:
+        out += [replace(p, attribute=f"{name}:{p.attribute}") for p in ply.validate_file(folder / name)]
+    try:
+        read(folder)
+    except FormatError as exc:  # counts or colours that differ between frames
+        if not any(p.severity == "error" for p in out):
+            out.append(Problem(Path(exc.path or "").name or "sequence", exc.index, exc.value, exc.reason))
+    return out
 
 
 def _baked(frames: list[Splats], canon: Splats, entries: list[dict[str, Any]]) -> BakedMotion:

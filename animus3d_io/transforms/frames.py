@@ -16,8 +16,10 @@ A similarity ``x ↦ s·M·x + t`` (``M`` orthogonal, ``s > 0``) acts on a Gauss
   equals colour seen along ``d`` before;
 - opacities: unchanged.
 
-Output quaternions are renormalised in float64 and keep the sign convention of ``q_M ⊗ q``
-(q and −q are the same rotation; we do not canonicalise the sign).
+Output quaternions are ``q_M ⊗ q`` without sign canonicalisation (q and −q are the same
+rotation). For 180° turns about an axis (most frame changes) that product only permutes and
+negates components, which is done exactly in float32; otherwise it is computed in float64 and
+renormalised.
 """
 
 from __future__ import annotations
@@ -119,11 +121,19 @@ def transform_quats(quats: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     signed = signed_permutation(left)
     if signed is not None:
         # 180° turns about an axis permute and negate components: exact, stays unit
-        perm, signs = signed
-        return np.ascontiguousarray(q[..., perm] * signs.astype(np.float32), dtype=np.float32)
+        return _signed_columns(q, *signed)
     out = np.asarray(q, dtype=np.float64).reshape(-1, 4) @ left.T
     out /= np.linalg.norm(out, axis=-1, keepdims=True)
     return out.reshape(q.shape).astype(np.float32)
+
+
+def _signed_columns(values: np.ndarray, perm: np.ndarray, signs: np.ndarray) -> np.ndarray:
+    """``out[..., i] = signs[i] · values[..., perm[i]]`` in float32, one column at a time (fast)."""
+    v = np.asarray(values, dtype=np.float32)
+    out = np.empty(v.shape, np.float32)
+    for i, (j, sign) in enumerate(zip(perm, signs)):
+        np.multiply(v[..., j], np.float32(sign), out=out[..., i])
+    return out
 
 
 def _apply_points(points: np.ndarray, linear: np.ndarray, translation: np.ndarray | None) -> np.ndarray:
@@ -132,8 +142,7 @@ def _apply_points(points: np.ndarray, linear: np.ndarray, translation: np.ndarra
     signed = signed_permutation(linear)
     no_shift = translation is None or not np.any(translation)
     if signed is not None and no_shift:
-        perm, signs = signed  # exact: a signed permutation of float32 values
-        return np.ascontiguousarray(p[:, perm] * signs.astype(np.float32), dtype=np.float32)
+        return _signed_columns(p, *signed)  # exact: a signed permutation of float32 values
     p64 = p.astype(np.float64)
     out = p64[:, 0:1] * linear[:, 0] + p64[:, 1:2] * linear[:, 1] + p64[:, 2:3] * linear[:, 2]
     if not no_shift:

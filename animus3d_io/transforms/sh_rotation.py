@@ -23,6 +23,8 @@ of the bands, ``Y_l(−d) = (−1)^l Y_l(d)``: ``D_l(M) = (−1)^l D_l(R)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 SH_C1 = 0.4886025119029199
@@ -158,7 +160,9 @@ def rotate_sh(sh: np.ndarray, matrix: np.ndarray) -> np.ndarray:
 
     Returns:
         ``[N, K, 3]`` float32 coefficients with ``f_new(M d) = f_old(d)`` for every direction d.
-        The DC term is unchanged. Computed in float64, in chunks of 65536 splats.
+        The DC term is unchanged. Axis-aligned changes (every frame conversion) only permute and
+        negate coefficients, which is done exactly in float32; other rotations are applied in
+        float64, in chunks of 65536 splats.
 
     Raises:
         ValueError: ``sh`` has the wrong shape or ``matrix`` is not orthogonal.
@@ -166,20 +170,43 @@ def rotate_sh(sh: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     sh = np.asarray(sh)
     if sh.ndim != 3 or sh.shape[2] != 3:
         raise ValueError(f"sh: shape {sh.shape}: expected [N, K, 3]")
-    k = sh.shape[1]
+    return sh_rotator(matrix, sh.shape[1])(sh)
+
+
+def sh_rotator(matrix: np.ndarray, k: int) -> Callable[..., np.ndarray]:
+    """A function ``f(sh [N, K, 3], out=None) -> [N, K, 3]`` float32 applying :func:`rotate_sh` for a
+    fixed matrix; ``out`` (float32, same shape) is filled and returned when given.
+
+    Computing the band matrices once, and reusing one output buffer, lets a writer rotate chunk by
+    chunk cheaply.
+    """
     degree = {1: 0, 4: 1, 9: 2, 16: 3}.get(k)
     if degree is None:
-        raise ValueError(f"sh: shape {sh.shape}: K must be 1, 4, 9 or 16")
+        raise ValueError(f"sh: K = {k}: K must be 1, 4, 9 or 16")
+    check_orthogonal(matrix)
     if degree == 0:
-        check_orthogonal(matrix)
-        return np.ascontiguousarray(sh, dtype=np.float32).copy()
+        return lambda sh, out=None: _into(np.asarray(sh, np.float32), out, copy=True)
     d = sh_rotation_matrix(matrix, degree)
     signed = signed_permutation(d)
-    if signed is not None:
-        # axis-aligned changes (every frame conversion) permute and negate coefficients: exact in float32
-        perm, signs = signed
-        return np.ascontiguousarray(sh[:, perm, :] * signs.astype(np.float32)[None, :, None], dtype=np.float32)
-    return apply_linear(sh, d)
+    if signed is None:
+        return lambda sh, out=None: _into(apply_linear(sh, d), out)
+    perm, signs = signed
+    sign3 = signs.astype(np.float32)[None, :, None]
+    if np.array_equal(perm, np.arange(k)):
+        return lambda sh, out=None: np.multiply(np.asarray(sh, np.float32), sign3, out=out)
+
+    def permute(sh: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        taken = np.take(np.asarray(sh, np.float32), perm, axis=1, out=out)
+        return np.multiply(taken, sign3, out=taken)
+
+    return permute
+
+
+def _into(values: np.ndarray, out: np.ndarray | None, copy: bool = False) -> np.ndarray:
+    if out is None:
+        return values.copy() if copy else values
+    out[...] = values
+    return out
 
 
 def signed_permutation(matrix: np.ndarray, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray] | None:

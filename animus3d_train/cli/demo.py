@@ -29,7 +29,9 @@ DEMO_PROMPT = "a figure swaying its head from side to side"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``[-o DIR] [--iters N] [--motion NAME]``."""
     parser.add_argument("-o", "--output", type=Path, default=Path("animus3d_demo"), help="output folder")
-    parser.add_argument("--iters", type=int, default=150, help="MSD iterations (default 150, about a minute)")
+    parser.add_argument(
+        "--iters", type=int, default=100, help="MSD iterations (default 100, about a minute on a free CPU)"
+    )
     parser.add_argument("--motion", default="sway", help="ground-truth motion: sway, translate or hop")
     parser.add_argument("--device", default="cpu")
 
@@ -37,15 +39,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def demo_config(iters: int, motion: str, device: str) -> RunConfig:
     """A small, fast configuration (the paper's: 16 frames at 256² for 5k steps on a GPU)."""
     return RunConfig(
-        train=TrainConfig(iters=iters, adapter_iters=40, frames=8, resolution=48, checkpoint_every=max(iters // 2, 1),
-                          preview_every=max(iters // 2, 1), seed=0, device=device),
+        train=TrainConfig(
+            iters=iters,
+            adapter_iters=40,
+            frames=6,
+            resolution=32,
+            checkpoint_every=max(iters // 2, 1),
+            preview_every=max(iters // 2, 1),
+            seed=0,
+            device=device,
+        ),
         guidance=GuidanceConfig(prompt=DEMO_PROMPT, cfg_scale=1.0),
         regularizers=RegularizerConfig(tv_weight=0.0, arap_weight=0.2, arap_neighbours=8, arap_subset=512),
-        optim=OptimConfig(grid_lr=1e-2, mlp_lr=1e-3),
-        field=MotionFieldConfig(grid=GridConfig(resolution=(16, 16, 16, 8), multires=(1,), features=8),
-                                mlp=MLPConfig(trunk_width=32, head_width=32)),
+        optim=OptimConfig(grid_lr=3e-2, mlp_lr=3e-3),
+        field=MotionFieldConfig(
+            grid=GridConfig(resolution=(16, 16, 16, 8), multires=(1,), features=8),
+            mlp=MLPConfig(trunk_width=32, head_width=32),
+        ),
         prior="reference",
-        prior_options={"motion": motion},
+        prior_options={"motion": motion, "amplitude": 1.0},
     )
 
 
@@ -72,11 +84,16 @@ def run(args: argparse.Namespace) -> int:
     asset = load_sample()
     config = demo_config(args.iters, args.motion, args.device)
     trainer = Trainer(config, asset, out / "run", quiet=getattr(args, "quiet", False))
-    print(f"  input: bundled figure, {asset.count} splats; {config.train.frames} frames at "
-          f"{config.train.resolution}², {config.train.iters} MSD steps (+{config.train.adapter_iters} stage-1 steps)")
+    print(
+        f"  input: bundled figure, {asset.count} splats; {config.train.frames} frames at "
+        f"{config.train.resolution}², {config.train.iters} MSD steps (+{config.train.adapter_iters} stage-1 steps)"
+    )
     result = trainer.run()
-    stems = {"USD": out / "figure_animated.usdc", "GLB": out / "figure_animated.glb",
-             "PLY sequence": out / "figure_animated_frames"}
+    stems = {
+        "USD": out / "figure_animated.usdc",
+        "GLB": out / "figure_animated.glb",
+        "PLY sequence": out / "figure_animated_frames",
+    }
     written, failures = save_outputs(result.asset, list(stems.values()), config)
     # preview: result (2 views) above ground truth (2 views)
     with torch.no_grad():
@@ -84,12 +101,15 @@ def run(args: argparse.Namespace) -> int:
         truth = trainer.render_video(trainer.prior._moving, trainer.eval_cameras)
     frames = np.concatenate([tile_views(mine), tile_views(truth)], axis=1)
     gif = write_gif(frames, out / "preview.gif", fps=config.train.fps, scale=3)
-    curves, backend = plot_loss_curves(result.records and [r for r in result.records if r["stage"] == 2],
-                                       out / "loss_curves.png")
+    curves, backend = plot_loss_curves(
+        result.records and [r for r in result.records if r["stage"] == 2], out / "loss_curves.png"
+    )
     rec = result.recovery
     print(f"  trained in {result.seconds:.1f} s")
-    print(f"  recovery error vs ground truth: {rec['error']:.4f} unit-box units (no motion: {rec['baseline']:.4f}); "
-          f"relative {rec['relative']:.3f}")
+    print(
+        f"  recovery error vs ground truth: {rec['error']:.4f} unit-box units (no motion: {rec['baseline']:.4f}); "
+        f"relative {rec['relative']:.3f}"
+    )
     for name, p in stems.items():
         status = f"FAILED: {failures[str(p)]}" if str(p) in failures else "ok"
         print(f"  {name:13s} {p}  {status}")

@@ -26,8 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--background", type=float, nargs=3, default=(1.0, 1.0, 1.0), metavar=("R", "G", "B"))
 
 
-def render_asset_frames(asset: animus3d_io.SplatAsset, size: int = 192, views: int = 2,
-                        background: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> np.ndarray:
+def render_asset_frames(
+    asset: animus3d_io.SplatAsset,
+    size: int = 192,
+    views: int = 2,
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0),
+) -> np.ndarray:
     """``[T, size, views·size, 3]`` renders of every baked frame (one frame when static).
 
     The object is normalised into the unit box with the canonical frame's transform (so it does
@@ -37,8 +41,9 @@ def render_asset_frames(asset: animus3d_io.SplatAsset, size: int = 192, views: i
     camera = OrbitCameraConfig.for_transform(transform, width=size, height=size)
     cams = evaluation_orbit(camera, count=4).select(slice(0, max(1, min(views, 4))))
     baked = asset.baked_motion()
-    frames: list[Splats] = [asset.splats] if baked is None else [baked.frame(k, asset.splats)
-                                                                 for k in range(baked.num_frames)]
+    frames: list[Splats] = (
+        [asset.splats] if baked is None else [baked.frame(k, asset.splats) for k in range(baked.num_frames)]
+    )
     bg = torch.tensor(background, dtype=torch.float32)
     out = []
     with torch.no_grad():
@@ -54,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
     frames = render_asset_frames(asset, args.size, args.views, tuple(args.background))
     fps = args.fps or asset.metadata.fps or 8.0
     write_gif(frames, args.output, fps=fps)
-    print(f"animus3d preview: {args.file}: {asset.count} splats, {frames.shape[0]} frame(s), "
-          f"{args.views} view(s) at {args.size}² -> {args.output}")
+    print(
+        f"animus3d preview: {args.file}: {asset.count} splats, {frames.shape[0]} frame(s), "
+        f"{args.views} view(s) at {args.size}² -> {args.output}"
+    )
     return 0

@@ -39,7 +39,9 @@ def weight(config: GuidanceConfig, alphas_cumprod: torch.Tensor, t: int) -> floa
     return ((1.0 - a) / a) ** 0.5
 
 
-def timestep_at(config: GuidanceConfig, step: int, total: int, generator: torch.Generator, num_timesteps: int = 1000) -> int:
+def timestep_at(
+    config: GuidanceConfig, step: int, total: int, generator: torch.Generator, num_timesteps: int = 1000
+) -> int:
     """The timestep of stage-2 step ``step`` of ``total``.
 
     ``"linear"`` anneals ``t_max → t_min`` (fractions of ``num_timesteps``) over the stage;

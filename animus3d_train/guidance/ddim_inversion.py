@@ -69,9 +69,7 @@ def _timesteps(t: int, batch: int, device: torch.device) -> torch.Tensor:
 
 
 @torch.no_grad()
-def ddim_invert(
-    prior: VideoPrior, latents: torch.Tensor, t: int, cond: PriorCondition, steps: int
-) -> InversionResult:
+def ddim_invert(prior: VideoPrior, latents: torch.Tensor, t: int, cond: PriorCondition, steps: int) -> InversionResult:
     """Invert clean latents to timestep ``t`` deterministically (no gradient flows through).
 
     Args:

@@ -68,10 +68,12 @@ def noised_pair(
     acp = prior.alphas_cumprod
     if config.noise == "inversion":
         inv_cfg = config.inversion_cfg_scale
-        x_d = ddim_invert(prior, latents_dynamic, t, dataclasses.replace(cond_dynamic, cfg_scale=inv_cfg),
-                          config.inversion_steps).latents
-        x_s = ddim_invert(prior, latents_static, t, dataclasses.replace(cond_static, cfg_scale=inv_cfg),
-                          config.inversion_steps).latents
+        x_d = ddim_invert(
+            prior, latents_dynamic, t, dataclasses.replace(cond_dynamic, cfg_scale=inv_cfg), config.inversion_steps
+        ).latents
+        x_s = ddim_invert(
+            prior, latents_static, t, dataclasses.replace(cond_static, cfg_scale=inv_cfg), config.inversion_steps
+        ).latents
         return x_d, x_s
     noise = random_noise(latents_dynamic, generator)
     return add_noise(latents_dynamic.detach(), noise, acp, t), add_noise(latents_static.detach(), noise, acp, t)
@@ -101,8 +103,10 @@ def msd_guidance(
         :class:`GuidanceOutput`; ``loss.backward()`` puts ``w(t)(ε_dyn − ε_static)/B`` on the latents.
     """
     if config.static_branch not in ("lora", "text"):
-        raise ValueError(f"MSD needs a static branch ('lora' or 'text'), got {config.static_branch!r}; "
-                         "static_branch 'none' is SDS (animus3d_train.guidance.sds)")
+        raise ValueError(
+            f"MSD needs a static branch ('lora' or 'text'), got {config.static_branch!r}; "
+            "static_branch 'none' is SDS (animus3d_train.guidance.sds)"
+        )
     cond_d, cond_s = conditions(config, cameras)
     with torch.no_grad():
         x_d, x_s = noised_pair(prior, config, latents_dynamic, latents_static, t, cond_d, cond_s, generator)

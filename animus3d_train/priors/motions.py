@@ -96,7 +96,9 @@ def motion_by_name(name: str) -> GroundTruthMotion:
         raise ValueError(f"unknown ground-truth motion {name!r}; known: {', '.join(MOTIONS)}") from None
 
 
-def motion_offsets(motion: GroundTruthMotion, means: torch.Tensor, phases: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
+def motion_offsets(
+    motion: GroundTruthMotion, means: torch.Tensor, phases: torch.Tensor, up: torch.Tensor
+) -> torch.Tensor:
     """Offsets of every frame.
 
     Args:

@@ -149,7 +149,8 @@ class GaussianVideoPrior(VideoPrior):
 
     def describe(self) -> str:
         """The notice plus the parameters."""
-        return f"{REFERENCE_NOTICE} (sigma {self.sigma}, static-text leak {self.text_leak}, adapter λ {float(self.leak.detach()):.4f})"
+        lam = float(self.leak.detach())
+        return f"{REFERENCE_NOTICE} (sigma {self.sigma}, static-text leak {self.text_leak}, adapter λ {lam:.4f})"
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.describe()})"
@@ -205,10 +206,12 @@ class ReferencePrior(GaussianVideoPrior):
         self.ground_truth_offsets = offsets.detach()
         self.ground_truth_positions = (c.means[0][None] + offsets).detach()
         expand = lambda x: x.detach().expand(t, *x.shape[1:])  # noqa: E731
-        self._moving = SplatTensors(self.ground_truth_positions, expand(c.quats), expand(c.scales),
-                                    expand(c.opacities), c.sh.detach())
-        self._still = SplatTensors(c.means.detach(), c.quats.detach(), c.scales.detach(), c.opacities.detach(),
-                                   c.sh.detach())
+        self._moving = SplatTensors(
+            self.ground_truth_positions, expand(c.quats), expand(c.scales), expand(c.opacities), c.sh.detach()
+        )
+        self._still = SplatTensors(
+            c.means.detach(), c.quats.detach(), c.scales.detach(), c.opacities.detach(), c.sh.detach()
+        )
         self._cache: tuple[object, torch.Tensor, torch.Tensor] | None = None
 
     def means(self, cameras: object) -> tuple[torch.Tensor, torch.Tensor]:

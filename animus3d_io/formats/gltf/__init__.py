@@ -24,6 +24,8 @@ def sniff(head: bytes, path: Path) -> bool:
         return True
     if not head.lstrip().startswith(b"{"):
         return False
+    if b'"asset"' in head and b'"version"' in head:
+        return True  # our writer and most others put the asset object first
     try:
         with open(path, "rb") as fh:
             doc = json.loads(fh.read().decode("utf-8"))

@@ -103,7 +103,8 @@ class AccessorReader:
         """``[count, len(indices), 3]`` float32 when the VEC3 float accessors ``indices`` interleave one
         bufferView back to back (byteStride = 12·len, offsets 0, 12, 24, …), else None.
 
-        This is how our writer lays out SH coefficients; reading them as one block is one memcpy.
+        This is how our writer lays out SH coefficients; the block is a view of the file's bytes
+        (a copy when those are read-only).
         """
         accs = [self._index("accessors", i) for i in indices]
         first = accs[0]
@@ -118,7 +119,8 @@ class AccessorReader:
         count = first.get("count")
         if stride != 12 * k or not isinstance(count, int) or count < 1 or count * 12 * k > len(data):
             return None
-        return np.frombuffer(data, dtype="<f4", count=count * 3 * k).reshape(count, k, 3).copy()
+        block = np.frombuffer(data, dtype="<f4", count=count * 3 * k).reshape(count, k, 3)
+        return block.copy() if data.readonly else block
 
     def read(self, index: int) -> np.ndarray:
         """Accessor ``index`` as float32 ``[count, components]`` (normalized ints dequantized)."""
@@ -163,7 +165,9 @@ class AccessorReader:
                     "count",
                 )
             arr = np.ndarray((count, ncomp), dtype=dtype, buffer=data, offset=offset,
-                             strides=(step, dtype.itemsize)).copy()
+                             strides=(step, dtype.itemsize))
+            if step != elem or "sparse" in acc or data.readonly:
+                arr = arr.copy()  # packed, non-sparse data stays a view of the (writable) file bytes
         else:
             if offset:
                 raise self._err(where, "byteOffset given without a bufferView", offset, "byteOffset")

@@ -103,8 +103,8 @@ class DocumentBuilder:
             acc["normalized"] = True
         if min_max:
             flat = arr.reshape(arr.shape[0], -1)
-            acc["min"] = [float(v) for v in flat.min(axis=0)]
-            acc["max"] = [float(v) for v in flat.max(axis=0)]
+            acc["min"] = [float(flat[:, j].min()) for j in range(flat.shape[1])]  # per column: much faster
+            acc["max"] = [float(flat[:, j].max()) for j in range(flat.shape[1])]
         return self._add("accessors", acc)
 
 
@@ -138,41 +138,31 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def _linear_to_srgb(lin: np.ndarray) -> np.ndarray:
-    return np.where(lin <= 0.0031308, lin * 12.92, 1.055 * lin ** (1 / 2.4) - 0.055)
-
-
-# sRGB values at which rint(255 · linear(srgb)) steps from k to k+1 (k = 0..254), and a 4096-cell
-# index over [0, 1]: the steps are more than 1/4096 apart, so each cell holds at most one of them.
-_SRGB_STEPS = _linear_to_srgb((np.arange(255) + 0.5) / 255.0)
-_CELLS = 4096
-_CELL_BASE = np.searchsorted(_SRGB_STEPS, np.arange(_CELLS) / _CELLS, side="left").astype(np.uint8)
-_CELL_STEP = np.where(
-    (_CELL_BASE < 255) & (_SRGB_STEPS[np.minimum(_CELL_BASE, 254)] < (np.arange(_CELLS) + 1) / _CELLS),
-    _SRGB_STEPS[np.minimum(_CELL_BASE, 254)],
-    np.inf,
-)
-
-
-def srgb_levels(c: np.ndarray) -> np.ndarray:
-    """``rint(255 · linear(c))`` as uint8 for sRGB values c in [0, 1], by table lookup (exact)."""
-    cell = np.minimum((c * _CELLS).astype(np.int32), _CELLS - 1)
-    return _CELL_BASE[cell] + (_CELL_STEP[cell] < c)
+# rint(255 · linear(c)) at 65536 evenly spaced sRGB values c = i / 65535: COLOR_0 is an 8-bit
+# fallback, so a table lookup (at most one level off, next to a rounding step) replaces a power per value.
+_SRGB_TABLE = np.rint(255.0 * srgb_to_linear(np.arange(65536) / 65535.0)).astype(np.uint8)
 
 
 def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str) -> np.ndarray:
     """``[N, 4]`` uint8 linear RGBA: clamp(0.5 + C0·DC) decoded to linear, alpha = opacity.
 
     The clamp is what COLOR_0 means (a displayable colour); the SH attributes keep the real values.
-    The sRGB decode is a lookup of the 255 step points, i.e. ``rint(255 · linear(c))`` without a
-    power per value.
+    The sRGB decode is a 65536-entry table of ``rint(255 · linear(c))`` (at most one 8-bit level
+    off, right next to a rounding step); c is computed in float32, as an 8-bit fallback allows.
     """
     n = dc.shape[0]
     out = np.empty((n, 4), np.uint8)
-    rgb = np.clip(0.5 + SH_C0 * dc.astype(np.float64), 0.0, 1.0)
     if color_space == "srgb_rec709_display":
-        out[:, :3] = srgb_levels(rgb)
+        # index = rint(65535 · clamp(0.5 + C0·DC, 0, 1)), computed in place in float32
+        x = np.multiply(np.asarray(dc, np.float32), np.float32(SH_C0 * 65535.0))
+        x += np.float32(0.5 * 65535.0 + 0.5)
+        np.clip(x, 0.0, 65535.5, out=x)
+        out[:, :3] = _SRGB_TABLE[x.astype(np.uint16)]
     else:
-        out[:, :3] = np.rint(rgb * 255.0)
-    out[:, 3] = np.rint(np.clip(opacities.astype(np.float64), 0.0, 1.0) * 255.0)
+        rgb = np.clip(np.float32(0.5) + np.float32(SH_C0) * np.asarray(dc, np.float32), 0.0, 1.0)
+        out[:, :3] = np.rint(rgb * np.float32(255.0))
+    a = np.multiply(np.asarray(opacities, np.float32), np.float32(255.0))
+    a += np.float32(0.5)
+    np.clip(a, 0.0, 255.5, out=a)
+    out[:, 3] = a.astype(np.uint8)
     return out

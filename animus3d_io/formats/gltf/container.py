@@ -123,7 +123,7 @@ def load_buffers(doc: dict[str, Any], path: Path, glb_bin: memoryview | None) ->
             if not target.is_file():
                 raise FormatError("the buffer file does not exist", path=path, element=where, attribute="uri",
                                   value=uri)
-            data = memoryview(target.read_bytes())
+            data = memoryview(_read_writable(target))
         if len(data) < length:
             raise FormatError(f"byteLength is larger than the {len(data)} bytes the buffer holds", path=path,
                               element=where, attribute="byteLength", value=length)
@@ -131,13 +131,24 @@ def load_buffers(doc: dict[str, Any], path: Path, glb_bin: memoryview | None) ->
     return out
 
 
+def _read_writable(path: Path) -> bytearray:
+    """The file's bytes in a bytearray, so arrays can be writable views of it without a copy."""
+    size = path.stat().st_size
+    data = bytearray(size)
+    with open(path, "rb") as fh:
+        got = fh.readinto(data)
+    if got != size:
+        raise FormatError(f"read {got} of {size} bytes (the file changed while being read)", path=path)
+    return data
+
+
 def read_document(path: Path) -> tuple[dict[str, Any], list[memoryview]]:
     """``(json, buffers)`` of a ``.glb`` or ``.gltf`` file."""
-    data = path.read_bytes()
-    if data[:4] == GLB_MAGIC:
+    data = _read_writable(path)
+    if bytes(data[:4]) == GLB_MAGIC:
         doc, glb_bin = parse_glb(memoryview(data), path)
     else:
-        doc, glb_bin = parse_json(data, path), None
+        doc, glb_bin = parse_json(bytes(data), path), None
     return doc, load_buffers(doc, path, glb_bin)
 
 
@@ -211,7 +222,11 @@ class BinaryLayout:
 
 
 def _json_bytes(doc: dict[str, Any], pad_byte: bytes = b" ") -> bytes:
-    raw = json.dumps(doc, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
+    try:
+        raw = json.dumps(doc, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
+    except (TypeError, ValueError) as exc:
+        raise FormatError(f"cannot be written as glTF JSON ({exc}); metadata.provenance must hold plain, "
+                          "finite JSON values", element="json") from exc
     return raw + pad_byte * _pad(len(raw))
 
 

@@ -181,6 +181,18 @@ def validate_file(path: Path) -> list[Problem]:
                 for m in check_extensions(doc, path)]
     except FormatError as exc:
         out.append(Problem("extensionsRequired", None, exc.value, exc.reason))
+    except TypeError as exc:
+        out.append(Problem("extensionsUsed", None, None, f"must be arrays of names ({exc})"))
+    try:
+        return out + _document_problems(doc, buffers, path)
+    except FormatError as exc:
+        return out + [Problem(exc.element or "json", exc.index, exc.value, exc.reason)]
+    except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:
+        return out + [Problem("json", None, None, f"malformed glTF structure ({type(exc).__name__}: {exc})")]
+
+
+def _document_problems(doc: dict[str, Any], buffers: list[memoryview], path: Path) -> list[Problem]:
+    out: list[Problem] = []
     reader = AccessorReader(doc, buffers, path)
     found = 0
     for m, mesh in enumerate(doc.get("meshes", []) or []):
@@ -208,8 +220,10 @@ def describe(path: Path) -> dict[str, str]:
     doc, _ = read_document(path)
     vendor = (doc.get("extensions") or {}).get(VENDOR) or {}
     anim = vendor.get("animation", {})
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
     lines = {
-        "container": "GLB" if path.read_bytes()[:4] == b"glTF" else ".gltf JSON",
+        "container": "GLB" if magic == b"glTF" else ".gltf JSON",
         "generator": str(doc.get("asset", {}).get("generator", "?")),
         "extensions used": ", ".join(doc.get("extensionsUsed", []) or []) or "none",
     }

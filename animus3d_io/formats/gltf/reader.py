@@ -102,19 +102,26 @@ def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray |
         i = int(np.argwhere(bad)[0][0])
         raise FormatError("zero or non-finite quaternion", path=path, element=where, index=i,
                           attribute="KHR_gaussian_splatting:ROTATION", value=q[i].tolist())
+    # one cheap pass each (a float64 sum is finite iff every value is; min/max catch NaN too) and the
+    # locating pass only when something is wrong
     checks = [
-        (~np.all(np.isfinite(p.means), axis=1), p.means, "POSITION", "not finite"),
-        (~np.all(np.isfinite(p.sh), axis=(1, 2)), p.sh[:, 0], "KHR_gaussian_splatting:SH_DEGREE_*", "not finite"),
-        (~np.all(p.scales >= 0, axis=1), p.scales, "KHR_gaussian_splatting:SCALE", "σ must be ≥ 0"),
-        (~((p.opacities >= 0) & (p.opacities <= 1)), p.opacities, "KHR_gaussian_splatting:OPACITY",
-         "opacity must be in [0, 1]"),
+        (np.isfinite(p.means.sum(dtype=np.float64)), lambda: ~np.all(np.isfinite(p.means), axis=1), p.means,
+         "POSITION", "not finite"),
+        (np.isfinite(p.sh.sum(dtype=np.float64)), lambda: ~np.all(np.isfinite(p.sh), axis=(1, 2)), p.sh[:, 0],
+         "KHR_gaussian_splatting:SH_DEGREE_*", "not finite"),
+        (p.scales.min() >= 0, lambda: ~np.all(p.scales >= 0, axis=1), p.scales, "KHR_gaussian_splatting:SCALE",
+         "σ must be ≥ 0"),
+        (p.opacities.min() >= 0 and p.opacities.max() <= 1, lambda: ~((p.opacities >= 0) & (p.opacities <= 1)),
+         p.opacities, "KHR_gaussian_splatting:OPACITY", "opacity must be in [0, 1]"),
     ]
-    for mask, values, name, message in checks:
-        if mask.any():
-            i = int(np.argwhere(mask)[0][0])
-            v = values[i]
-            raise FormatError(f"{message} ({int(mask.sum())} splats in all)", path=path, element=where, index=i,
-                              attribute=name, value=v.tolist() if isinstance(v, np.ndarray) else float(v))
+    for ok, locate, values, name, message in checks:
+        if ok:
+            continue
+        mask = locate()
+        i = int(np.argwhere(mask)[0][0])
+        v = values[i]
+        raise FormatError(f"{message} ({int(mask.sum())} splats in all)", path=path, element=where, index=i,
+                          attribute=name, value=v.tolist() if isinstance(v, np.ndarray) else float(v))
     return Splats(means=p.means, quats=unit, scales=p.scales, opacities=p.opacities, sh=p.sh)
 
 
@@ -313,16 +320,28 @@ def read(path: Path, frame: str | CoordinateFrame | None = None, **options: Any)
     if options:
         raise FormatError(f"unknown glTF reader option(s) {sorted(options)}; known: ['frame']", path=path)
     path = Path(path)
+    try:
+        return _read(path, frame)
+    except FormatError:
+        raise
+    except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:
+        # a JSON value of the wrong kind somewhere the checks do not look: still a located error
+        raise FormatError(f"malformed glTF structure ({type(exc).__name__}: {exc})", path=path,
+                          element="json") from exc
+
+
+def _read(path: Path, frame: str | CoordinateFrame | None) -> SplatAsset:
     doc, buffers = read_document(path)
     if not isinstance(doc.get("asset"), dict) or not str(doc["asset"].get("version", "")).startswith("2"):
         raise FormatError("asset.version must be 2.x", path=path, element="asset",
                           value=(doc.get("asset") or {}).get("version") if isinstance(doc.get("asset"), dict) else None)
     for message in check_extensions(doc, path):
-        warnings.warn(message, stacklevel=2)
+        warnings.warn(message, stacklevel=3)
     reader = AccessorReader(doc, buffers, path)
-    vendor = (doc.get("extensions") or {}).get(VENDOR)
+    extensions = doc.get("extensions")
+    vendor = extensions.get(VENDOR) if isinstance(extensions, dict) else None
     asset = _read_ours(reader, vendor) if isinstance(vendor, dict) else _read_foreign(reader)
     if frame is not None:
-        target = (vendor or {}).get("sourceFrame", "RUB") if frame == "source" else frame
-        asset = convert_frame(asset, target)
+        target = vendor.get("sourceFrame", "RUB") if frame == "source" and isinstance(vendor, dict) else frame
+        asset = convert_frame(asset, "RUB" if target == "source" else target)
     return asset

@@ -10,6 +10,7 @@ extension.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,8 @@ from ...errors import FormatError
 from ...frame import GLTF
 from ...motion import BakedMotion
 from ...splats import Splats
-from ...transforms import TransformedMotion, convert_frame, rotate_sh
+from ...transforms import TransformedMotion, convert_frame
+from ...transforms.sh_rotation import sh_rotator
 from .builder import ARRAY_BUFFER, DocumentBuilder, color_fallback, quantize_signed, quantize_unit
 from .container import LazyBlock, write_glb, write_gltf
 from .names import KHR, OPACITY, ROTATION, SCALE, VENDOR, VENDOR_VERSION, sh_names
@@ -31,7 +33,10 @@ _SH_CHUNK = 1 << 15
 
 
 def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(q[..., [1, 2, 3, 0]])
+    out = np.empty(q.shape, np.float32)
+    out[..., :3] = q[..., 1:]
+    out[..., 3] = q[..., 0]
+    return out
 
 
 class _Base:
@@ -58,6 +63,15 @@ def _encode_unit(b: DocumentBuilder, values: np.ndarray, enc: str, what: str) ->
     return b.accessor(raw, normalized=True, vertex=True), decoded
 
 
+def _rotated_chunks(sh: np.ndarray, rotation: np.ndarray) -> Iterator[np.ndarray]:
+    """``rotate_sh(sh, rotation)`` in chunks, all written into one reused buffer."""
+    rotate = sh_rotator(rotation, sh.shape[1])
+    buf = np.empty((min(_SH_CHUNK, sh.shape[0]),) + sh.shape[1:], np.float32)
+    for i in range(0, sh.shape[0], _SH_CHUNK):
+        part = sh[i : i + _SH_CHUNK]
+        yield rotate(part, out=buf[: part.shape[0]])
+
+
 def _sh_accessors(b: DocumentBuilder, sh: np.ndarray, rotation: np.ndarray | None) -> dict[str, int]:
     """One bufferView holding ``[N, K, 3]`` as is, one accessor per coefficient (stride K·12).
 
@@ -70,8 +84,7 @@ def _sh_accessors(b: DocumentBuilder, sh: np.ndarray, rotation: np.ndarray | Non
         return {names[0]: b.accessor(np.ascontiguousarray(sh[:, 0, :]), vertex=True)}
     block: np.ndarray | LazyBlock = sh
     if rotation is not None:
-        block = LazyBlock(sh.shape[0] * k * 12, lambda: (rotate_sh(sh[i : i + _SH_CHUNK], rotation)
-                                                         for i in range(0, sh.shape[0], _SH_CHUNK)))
+        block = LazyBlock(sh.shape[0] * k * 12, lambda: _rotated_chunks(sh, rotation))
     view = b.buffer_view(block, stride=k * 12, target=ARRAY_BUFFER)
     return {name: b.accessor(sh, view=view, byte_offset=12 * i, count=sh.shape[0], components=3)
             for i, name in enumerate(names)}
@@ -109,9 +122,19 @@ def _primitive_attributes(
         if "COLOR_0" in shared:
             attrs["COLOR_0"] = shared["COLOR_0"]
         else:
-            attrs["COLOR_0"] = b.accessor(color_fallback(s.sh[:, 0, :], s.opacities, color_space), normalized=True,
-                                           vertex=True)
+            attrs["COLOR_0"] = _color_accessor(b, s, color_space)
     return _Base(attrs, dq, ds, do)
+
+
+def _color_accessor(b: DocumentBuilder, s: Splats, color_space: str) -> int:
+    """COLOR_0 (normalized ubyte RGBA), computed chunk by chunk while the file is written."""
+    n = s.count
+    dc, opac = s.sh[:, 0, :], s.opacities
+    chunks = lambda: (color_fallback(dc[i : i + _SH_CHUNK], opac[i : i + _SH_CHUNK], color_space)  # noqa: E731
+                      for i in range(0, n, _SH_CHUNK))
+    view = b.buffer_view(LazyBlock(n * 4, chunks), target=ARRAY_BUFFER)
+    # the array only tells the accessor its element type; the bytes come from the lazy view
+    return b.accessor(np.zeros((0, 4), np.uint8), view=view, count=n, components=4, normalized=True)
 
 
 def _primitive(attrs: dict[str, int], color_space: str) -> dict[str, Any]:
@@ -283,7 +306,9 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
     sh_rotation = None if np.array_equal(matrix, np.eye(3)) else matrix
     # Convert everything but the higher SH bands now (the DC band does not rotate); those bands are
     # rotated chunk by chunk as they are written, so no rotated copy of the largest array is held.
-    rub = convert_frame(asset.replace(splats=asset.splats.replace(sh=sh[:, :1])), GLTF)
+    # (a zero placeholder band: the DC values are read from ``sh`` itself, which is not rotated here)
+    rub = convert_frame(asset.replace(splats=asset.splats.replace(sh=np.zeros((asset.count, 1, 3), np.float32))),
+                        GLTF)
     color_space = rub.metadata.color_space
     baked = rub.baked_motion()
     splats = rub.splats.replace(sh=sh)  # higher bands still in the source frame: see sh_rotation

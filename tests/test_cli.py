@@ -1,0 +1,101 @@
+"""The ``animus3d`` command: info, validate, convert, formats — run as a user would."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import animus3d_io
+from animus3d_io.cli.main import main
+from tests.strategies import random_asset
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "animus3d_io", *args], capture_output=True, text=True)
+
+
+def test_info_on_the_real_mip_splatting_file(donut_ply):
+    res = _run("info", str(donut_ply))
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert "splats" in out and "45,624" in out
+    assert any(line.split()[-1] == "0" for line in out.splitlines() if line.startswith("SH degree"))
+    assert "RDF: +x right, +y down, +z forward" in out
+    assert "memory" in out and "MiB" in out
+
+
+def test_info_reports_frames_bounds_over_time_and_fps(tmp_path, capsys):
+    asset = random_asset(seed=3, n=20, frames=5)
+    asset = asset.replace(metadata=asset.metadata.replace(fps=24.0, name="walker"))
+    path = tmp_path / "walk.usda"
+    animus3d_io.save(asset, path)
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "walker" in out and "24" in out
+    assert "frames" in out and "5 (" in out
+    lo = np.minimum.reduce([asset.baked_motion().frame(k, asset.splats).means.min(0) for k in range(5)])
+    assert "bounds (over time)" in out and f"{lo[0]:.4g}" in out
+
+
+def test_validate_exits_zero_on_a_good_file_and_one_with_located_messages(tmp_path, capsys):
+    good = tmp_path / "good.ply"
+    animus3d_io.save(random_asset(seed=1, n=8), good)
+    assert main(["validate", str(good)]) == 0
+    assert "valid (0 error(s)" in capsys.readouterr().out
+    text = good.read_bytes()
+    header_end = text.index(b"end_header\n") + len(b"end_header\n")
+    body = np.frombuffer(text[header_end:], dtype=np.float32).copy()
+    body[26 + 1] = np.nan  # row 1, property y (26 float32 a row at SH degree 1 with normals)
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(text[:header_end] + body.tobytes())
+    assert main(["validate", str(bad)]) == 1
+    out = capsys.readouterr().out
+    assert "bad.ply" in out and "INVALID" in out and "nan" in out.lower()
+    assert "vertex.y[1]: value nan" in out, out
+
+
+def test_convert_ply_to_every_format_and_back(tmp_path, donut_ply):
+    targets = ["d.usdc", "d.usda", "d.glb", "d.gltf", "d.ply"]
+    source = animus3d_io.load(donut_ply)
+    for name in targets:
+        res = _run("--quiet", "convert", str(donut_ply), str(tmp_path / name))
+        assert res.returncode == 0, (name, res.stderr)
+        back = animus3d_io.load(tmp_path / name)
+        assert back.count == source.count == 45624
+        if back.metadata.frame == source.metadata.frame:
+            np.testing.assert_allclose(back.splats.means, source.splats.means, atol=1e-6)
+        np.testing.assert_allclose(back.splats.opacities, source.splats.opacities, atol=1e-6)
+
+
+def test_convert_with_an_explicit_frame(tmp_path):
+    asset = random_asset(seed=2, n=10)
+    src = tmp_path / "a.ply"
+    animus3d_io.save(asset, src)
+    assert main(["--quiet", "convert", str(src), str(tmp_path / "b.ply"), "--frame", "RUB"]) == 0
+    back = animus3d_io.load(tmp_path / "b.ply")
+    assert back.metadata.frame.code == "RUB"
+    m = asset.metadata.frame.matrix_to("RUB")
+    np.testing.assert_allclose(back.splats.means, asset.splats.means @ m.T, atol=1e-6)
+
+
+def test_errors_are_one_line_and_exit_one(tmp_path, capsys):
+    missing = tmp_path / "nope.usdc"
+    assert main(["info", str(missing)]) == 1
+    err = capsys.readouterr().err
+    assert "animus3d info: error:" in err and "nope.usdc: no such file" in err
+
+
+def test_formats_lists_the_table(capsys):
+    assert main(["formats"]) == 0
+    out = capsys.readouterr().out
+    for name in ("ply", "ply-sequence", "usd", "gltf"):
+        assert name in out
+
+
+@pytest.mark.parametrize("command", ["animate", "demo", "preview"])
+def test_training_commands_are_listed_in_help(command):
+    res = _run("--help")
+    assert command in res.stdout

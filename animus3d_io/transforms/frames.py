@@ -33,7 +33,8 @@ from ..frame import CoordinateFrame, as_frame
 from ..motion import BakedMotion, Motion
 from ..quaternions import matrix_to_quat, quat_multiply
 from ..splats import Splats
-from .sh_rotation import ORTHOGONAL_TOLERANCE, check_orthogonal, rotate_sh, signed_permutation
+from .sh_rotation import ORTHOGONAL_TOLERANCE, check_orthogonal, rotate_sh
+from .signed import SignedPermutation, signed_permutation
 
 
 @dataclass(frozen=True)
@@ -128,12 +129,15 @@ def transform_quats(quats: np.ndarray, rotation: np.ndarray) -> np.ndarray:
 
 
 def _signed_columns(values: np.ndarray, perm: np.ndarray, signs: np.ndarray) -> np.ndarray:
-    """``out[..., i] = signs[i] · values[..., perm[i]]`` in float32, one column at a time (fast)."""
-    v = np.asarray(values, dtype=np.float32)
-    out = np.empty(v.shape, np.float32)
-    for i, (j, sign) in enumerate(zip(perm, signs)):
-        np.multiply(v[..., j], np.float32(sign), out=out[..., i])
-    return out
+    """``out[..., i] = signs[i] · values[..., perm[i]]`` in float32 (exact; see :mod:`.signed`)."""
+    return SignedPermutation(perm, signs)(values)
+
+
+def _scaled(values: np.ndarray, scale: float) -> np.ndarray:
+    """``values · scale`` (float64 inside, float32 out); a plain copy when ``scale`` is 1."""
+    if scale == 1.0:
+        return np.array(values, dtype=np.float32)
+    return (values.astype(np.float64) * scale).astype(np.float32)
 
 
 def _apply_points(points: np.ndarray, linear: np.ndarray, translation: np.ndarray | None) -> np.ndarray:
@@ -156,7 +160,7 @@ def transform_splats(splats: Splats, sim: Similarity) -> Splats:
     return splats.replace(
         means=_apply_points(splats.means, lin, sim.translation),
         quats=transform_quats(splats.quats, sim.rotation),
-        scales=(splats.scales.astype(np.float64) * sim.scale).astype(np.float32),
+        scales=_scaled(splats.scales, sim.scale),
         sh=rotate_sh(splats.sh, sim.rotation),
     )
 
@@ -170,7 +174,7 @@ def transform_baked(motion: BakedMotion, sim: Similarity) -> BakedMotion:
         times=motion.times,
         offsets=offsets,
         quats=None if motion.quats is None else transform_quats(motion.quats, sim.rotation),
-        scales=None if motion.scales is None else (motion.scales.astype(np.float64) * sim.scale).astype(np.float32),
+        scales=None if motion.scales is None else _scaled(motion.scales, sim.scale),
         opacities=motion.opacities,
     )
 

@@ -23,9 +23,9 @@ of the bands, ``Y_l(−d) = (−1)^l Y_l(d)``: ``D_l(M) = (−1)^l D_l(R)``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
+
+from .signed import SignedPermutation, signed_permutation
 
 SH_C1 = 0.4886025119029199
 SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
@@ -173,33 +173,56 @@ def rotate_sh(sh: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return sh_rotator(matrix, sh.shape[1])(sh)
 
 
-def sh_rotator(matrix: np.ndarray, k: int) -> Callable[..., np.ndarray]:
-    """A function ``f(sh [N, K, 3], out=None) -> [N, K, 3]`` float32 applying :func:`rotate_sh` for a
-    fixed matrix; ``out`` (float32, same shape) is filled and returned when given.
+class ShRotator:
+    """:func:`rotate_sh` for a fixed matrix and K, callable as ``f(sh [N, K, 3], out=None)``.
 
-    Computing the band matrices once, and reusing one output buffer, lets a writer rotate chunk by
-    chunk cheaply.
+    The band matrices are computed once; ``out`` (C-contiguous float32, same shape) is filled and
+    returned when given, so a writer can rotate chunk by chunk into one reused buffer. Every
+    chunking gives the same bits as one call on the whole array, provided the chunks of the dense
+    (non axis-aligned) path start at multiples of :attr:`chunk_rows`.
+
+    Attributes:
+        signed: the :class:`~animus3d_io.transforms.signed.SignedPermutation` of the coefficients
+            when the change only permutes and negates them (e.g. every 180° turn and axis mirror),
+            else None (a dense per-band matrix, applied in float64).
+        chunk_rows: splats per chunk that keep a chunk cache-resident (signed) or that
+            :func:`apply_linear` itself uses (dense).
     """
-    degree = {1: 0, 4: 1, 9: 2, 16: 3}.get(k)
-    if degree is None:
-        raise ValueError(f"sh: K = {k}: K must be 1, 4, 9 or 16")
-    check_orthogonal(matrix)
-    if degree == 0:
-        return lambda sh, out=None: _into(np.asarray(sh, np.float32), out, copy=True)
-    d = sh_rotation_matrix(matrix, degree)
-    signed = signed_permutation(d)
-    if signed is None:
-        return lambda sh, out=None: _into(apply_linear(sh, d), out)
-    perm, signs = signed
-    sign3 = signs.astype(np.float32)[None, :, None]
-    if np.array_equal(perm, np.arange(k)):
-        return lambda sh, out=None: np.multiply(np.asarray(sh, np.float32), sign3, out=out)
 
-    def permute(sh: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        taken = np.take(np.asarray(sh, np.float32), perm, axis=1, out=out)
-        return np.multiply(taken, sign3, out=taken)
+    def __init__(self, matrix: np.ndarray, k: int) -> None:
+        degree = {1: 0, 4: 1, 9: 2, 16: 3}.get(k)
+        if degree is None:
+            raise ValueError(f"sh: K = {k}: K must be 1, 4, 9 or 16")
+        check_orthogonal(matrix)
+        self.k = k
+        self._dense: np.ndarray | None = None
+        self.signed: SignedPermutation | None
+        if degree == 0:
+            self.signed = None
+        else:
+            d = sh_rotation_matrix(matrix, degree)
+            parts = signed_permutation(d)
+            self.signed = None if parts is None else SignedPermutation(*parts, group=3)
+            if parts is None:
+                self._dense = d
+        self.chunk_rows = _CHUNK if self._dense is not None else SIGNED_CHUNK
 
-    return permute
+    def __call__(self, sh: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The rotated ``[N, K, 3]`` float32 coefficients (into ``out`` when given)."""
+        if self.signed is not None:
+            return self.signed(sh, out=out)
+        if self._dense is not None:
+            return _into(apply_linear(sh, self._dense), out)
+        return _into(np.asarray(sh, np.float32), out, copy=True)
+
+
+SIGNED_CHUNK = 1 << 12
+"""Splats per chunk for signed-permutation SH (4096 · 16 · 12 B = 768 KiB: stays in L2)."""
+
+
+def sh_rotator(matrix: np.ndarray, k: int) -> ShRotator:
+    """A :class:`ShRotator` applying :func:`rotate_sh` for a fixed ``matrix`` and ``K``."""
+    return ShRotator(matrix, k)
 
 
 def _into(values: np.ndarray, out: np.ndarray | None, copy: bool = False) -> np.ndarray:
@@ -207,17 +230,6 @@ def _into(values: np.ndarray, out: np.ndarray | None, copy: bool = False) -> np.
         return values.copy() if copy else values
     out[...] = values
     return out
-
-
-def signed_permutation(matrix: np.ndarray, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(perm, signs)`` with ``matrix[i, perm[i]] = signs[i] = ±1`` and zeros elsewhere, else None."""
-    r = np.rint(matrix)
-    if np.max(np.abs(matrix - r)) > tol or not np.all(np.sum(np.abs(r), axis=1) == 1):
-        return None
-    if not np.all(np.sum(np.abs(r), axis=0) == 1):
-        return None
-    perm = np.argmax(np.abs(r), axis=1)
-    return perm, r[np.arange(r.shape[0]), perm]
 
 
 def apply_linear(values: np.ndarray, matrix: np.ndarray) -> np.ndarray:

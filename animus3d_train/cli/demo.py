@@ -2,8 +2,10 @@
 
 The prior is the reference prior: an exact Gaussian denoiser for testing, NOT a video model. It
 knows a ground-truth motion (a sway: the figure turns about its vertical axis, more the higher a
-splat sits), so the demo can print how close MSD got. Writes USD, GLB and a PLY sequence through
-animus3d_io, a preview GIF (result beside ground truth), and a PNG of the loss curves.
+splat sits), so the demo can print how close MSD got. The guidance is the paper's: MSD with
+DDIM-inversion noise and the stage-1 static adapter. Writes USD, GLB and a PLY sequence through
+animus3d_io, a preview GIF (the result above the ground truth, two orbit views each, rendered
+larger than the training renders) and a PNG of the loss curves.
 """
 
 from __future__ import annotations
@@ -20,36 +22,52 @@ from animus3d_io.asset import Metadata, SplatAsset
 from animus3d_io.field import GridConfig, MLPConfig, MotionFieldConfig
 
 from ..config import GuidanceConfig, OptimConfig, RegularizerConfig, RunConfig, TrainConfig
-from ..media import plot_loss_curves, tile_views, write_gif
+from ..media import label_rows, plot_loss_curves, tile_views, write_gif
 from ..priors.reference import REFERENCE_NOTICE
 
 DEMO_PROMPT = "a figure swaying its head from side to side"
+DEMO_ITERS = 100
+"""Default MSD steps of the demo."""
+PREVIEW_SIZE = 160
+"""Pixels per view of the demo's preview GIF (training renders are 32²)."""
+RESULT_LABEL = "MSD result"
+TRUTH_LABEL = "ground truth (reference prior)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``[-o DIR] [--iters N] [--motion NAME]``."""
+    """``[-o DIR] [--iters N] [--motion NAME] [--preview-size N] [--device D]``."""
     parser.add_argument("-o", "--output", type=Path, default=Path("animus3d_demo"), help="output folder")
     parser.add_argument(
-        "--iters", type=int, default=100, help="MSD iterations (default 100, about a minute on a free CPU)"
+        "--iters",
+        type=int,
+        default=DEMO_ITERS,
+        help=f"MSD iterations (default {DEMO_ITERS}, about a minute on a free 2-core CPU)",
     )
     parser.add_argument("--motion", default="sway", help="ground-truth motion: sway, translate or hop")
+    parser.add_argument(
+        "--preview-size", type=int, default=PREVIEW_SIZE, help=f"pixels per preview view (default {PREVIEW_SIZE})"
+    )
     parser.add_argument("--device", default="cpu")
 
 
-def demo_config(iters: int, motion: str, device: str) -> RunConfig:
-    """A small, fast configuration (the paper's: 16 frames at 256² for 5k steps on a GPU)."""
+def demo_config(iters: int = DEMO_ITERS, motion: str = "sway", device: str = "cpu") -> RunConfig:
+    """A small, fast configuration (the paper's is 16 frames at 256² for 5k steps on a GPU).
+
+    Still the paper's method: MSD, DDIM-inversion noise, the LoRA-style static branch fitted in
+    stage 1. What is scaled down, and why (measured on the bundled figure, docs/trainer.md):
+    """
     return RunConfig(
         train=TrainConfig(
             iters=iters,
-            adapter_iters=40,
+            adapter_iters=15,
             frames=6,
             resolution=32,
             checkpoint_every=max(iters // 2, 1),
-            preview_every=max(iters // 2, 1),
+            preview_every=0,
             seed=0,
             device=device,
         ),
-        guidance=GuidanceConfig(prompt=DEMO_PROMPT, cfg_scale=1.0),
+        guidance=GuidanceConfig(prompt=DEMO_PROMPT, cfg_scale=1.0, t_max=0.7, t_min=0.2),
         regularizers=RegularizerConfig(tv_weight=0.0, arap_weight=0.2, arap_neighbours=8, arap_subset=512),
         optim=OptimConfig(grid_lr=3e-2, mlp_lr=3e-3),
         field=MotionFieldConfig(
@@ -71,9 +89,33 @@ def load_sample() -> SplatAsset:
         return SplatAsset(figure_splats(), metadata=Metadata(name="figure", frame="RDF"))
 
 
+def preview_rows(trainer: object, size: int = PREVIEW_SIZE, views: int = 2) -> np.ndarray:
+    """``[T, H', W', 3]`` uint8: the trained motion above the ground truth, ``views`` orbit views each.
+
+    Rendered at ``size``² per view (not the training resolution), with text labels.
+    """
+    from ..render import SplatTensors
+    from ..trainer import deform
+    from .preview import orbit_views
+
+    cams = orbit_views(trainer.camera.replace(width=int(size), height=int(size)), views).to(trainer.device)
+    c = trainer.canonical
+    rows = []
+    with torch.no_grad():
+        mine = trainer.render_video(deform(trainer.field, c, trainer.times), cams)
+        rows.append((RESULT_LABEL, tile_views(mine)))
+        gt = getattr(trainer.prior, "ground_truth_positions", None)
+        if gt is not None:
+            t = gt.shape[0]
+            expand = lambda x: x.expand(t, *x.shape[1:])  # noqa: E731
+            truth = SplatTensors(gt, expand(c.quats), expand(c.scales), expand(c.opacities), c.sh)
+            rows.append((TRUTH_LABEL, tile_views(trainer.render_video(truth, cams))))
+    return label_rows(rows)
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, write every format, the previews and the curves, and say what happened."""
-    from ..trainer import Trainer, deform, save_outputs
+    from ..trainer import Trainer, save_outputs
 
     start = time.perf_counter()
     out: Path = args.output
@@ -84,9 +126,11 @@ def run(args: argparse.Namespace) -> int:
     asset = load_sample()
     config = demo_config(args.iters, args.motion, args.device)
     trainer = Trainer(config, asset, out / "run", quiet=getattr(args, "quiet", False))
+    tc, gc = config.train, config.guidance
     print(
-        f"  input: bundled figure, {asset.count} splats; {config.train.frames} frames at "
-        f"{config.train.resolution}², {config.train.iters} MSD steps (+{config.train.adapter_iters} stage-1 steps)"
+        f"  input: bundled figure, {asset.count} splats; {tc.frames} frames at {tc.resolution}², "
+        f"{tc.adapter_iters} stage-1 (static adapter) steps, then {tc.iters} MSD steps with t annealed "
+        f"{gc.t_max * 1000:.0f} → {gc.t_min * 1000:.0f}"
     )
     result = trainer.run()
     stems = {
@@ -95,26 +139,33 @@ def run(args: argparse.Namespace) -> int:
         "PLY sequence": out / "figure_animated_frames",
     }
     written, failures = save_outputs(result.asset, list(stems.values()), config)
-    # preview: result (2 views) above ground truth (2 views)
-    with torch.no_grad():
-        mine = trainer.render_video(deform(trainer.field, trainer.canonical, trainer.times), trainer.eval_cameras)
-        truth = trainer.render_video(trainer.prior._moving, trainer.eval_cameras)
-    frames = np.concatenate([tile_views(mine), tile_views(truth)], axis=1)
-    gif = write_gif(frames, out / "preview.gif", fps=config.train.fps, scale=3)
-    curves, backend = plot_loss_curves(
-        result.records and [r for r in result.records if r["stage"] == 2], out / "loss_curves.png"
-    )
+    size = int(getattr(args, "preview_size", PREVIEW_SIZE))
+    gif = write_gif(preview_rows(trainer, size), out / "preview.gif", fps=tc.fps)
     rec = result.recovery
-    print(f"  trained in {result.seconds:.1f} s")
-    print(
-        f"  recovery error vs ground truth: {rec['error']:.4f} unit-box units (no motion: {rec['baseline']:.4f}); "
-        f"relative {rec['relative']:.3f}"
+    curves, backend = plot_loss_curves(
+        [r for r in result.records if r["stage"] == 2],
+        out / "loss_curves.png",
+        baseline=None if rec is None else rec["baseline"],
+        title=f"animus3d demo: MSD on the bundled figure ({tc.iters} steps, reference prior)",
     )
+    print(f"  trained in {result.seconds:.1f} s")
+    if rec is not None:
+        print(
+            f"  recovery error: {rec['error']:.4f}; no motion would score {rec['baseline']:.4f}; "
+            f"relative {rec['relative']:.3f}"
+        )
+        print(
+            "    (the mean distance, over every splat and frame, between where the trained field puts a splat and"
+        )
+        print(
+            "     where the ground-truth motion does, in unit-box units (the figure's longest side is 1); relative ="
+        )
+        print("     error / no-motion error: 1 = learned nothing, 0 = exact; lower is better)")
     for name, p in stems.items():
         status = f"FAILED: {failures[str(p)]}" if str(p) in failures else "ok"
         print(f"  {name:13s} {p}  {status}")
-    print(f"  preview       {gif}  (top: result, bottom: ground truth)")
+    print(f"  preview       {gif}  (top: {RESULT_LABEL}, bottom: {TRUTH_LABEL}; {size}² per view)")
     print(f"  loss curves   {curves}  (drawn with {backend})")
-    print(f"  run folder    {result.run_dir}  (log.jsonl, previews/, checkpoints/, config.json)")
+    print(f"  run folder    {result.run_dir}  (log.jsonl, checkpoints/, config.json)")
     print(f"  total {time.perf_counter() - start:.1f} s")
     return 1 if failures else 0

@@ -143,15 +143,18 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
 _SRGB_TABLE = np.rint(255.0 * srgb_to_linear(np.arange(65536) / 65535.0)).astype(np.uint8)
 
 
-def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str) -> np.ndarray:
+def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str,
+                   out: np.ndarray | None = None) -> np.ndarray:
     """``[N, 4]`` uint8 linear RGBA: clamp(0.5 + C0·DC) decoded to linear, alpha = opacity.
 
     The clamp is what COLOR_0 means (a displayable colour); the SH attributes keep the real values.
     The sRGB decode is a 65536-entry table of ``rint(255 · linear(c))`` (at most one 8-bit level
     off, right next to a rounding step); c is computed in float32, as an 8-bit fallback allows.
+    ``out`` (``[N, 4]`` uint8) is filled and returned when given.
     """
     n = dc.shape[0]
-    out = np.empty((n, 4), np.uint8)
+    if out is None:
+        out = np.empty((n, 4), np.uint8)
     if color_space == "srgb_rec709_display":
         # index = rint(65535 · clamp(0.5 + C0·DC, 0, 1)), computed in place in float32
         x = np.multiply(np.asarray(dc, np.float32), np.float32(SH_C0 * 65535.0))

@@ -131,15 +131,30 @@ def load_buffers(doc: dict[str, Any], path: Path, glb_bin: memoryview | None) ->
     return out
 
 
-def _read_writable(path: Path) -> bytearray:
-    """The file's bytes in a bytearray, so arrays can be writable views of it without a copy."""
+def _read_writable(path: Path) -> np.ndarray:
+    """The file's bytes in a writable uint8 array, so arrays can be views of it without a copy.
+
+    ``np.empty`` leaves the pages untouched until the read fills them (a ``bytearray`` of the same
+    size is zeroed first: one more pass over the whole file's memory).
+    """
     size = path.stat().st_size
-    data = bytearray(size)
-    with open(path, "rb") as fh:
-        got = fh.readinto(data)
+    data = np.empty(size, np.uint8)
+    with open(path, "rb", buffering=0) as fh:
+        got = _read_into(fh, memoryview(data))
     if got != size:
         raise FormatError(f"read {got} of {size} bytes (the file changed while being read)", path=path)
     return data
+
+
+def _read_into(fh: BinaryIO, view: memoryview) -> int:
+    """Fill ``view`` from ``fh`` (an unbuffered read may return less than asked); bytes read."""
+    got = 0
+    while got < len(view):
+        n = fh.readinto(view[got:])
+        if not n:
+            break
+        got += n
+    return got
 
 
 def read_document(path: Path) -> tuple[dict[str, Any], list[memoryview]]:
@@ -148,7 +163,7 @@ def read_document(path: Path) -> tuple[dict[str, Any], list[memoryview]]:
     if bytes(data[:4]) == GLB_MAGIC:
         doc, glb_bin = parse_glb(memoryview(data), path)
     else:
-        doc, glb_bin = parse_json(bytes(data), path), None
+        doc, glb_bin = parse_json(data.tobytes(), path), None
     return doc, load_buffers(doc, path, glb_bin)
 
 

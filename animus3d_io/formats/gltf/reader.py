@@ -30,6 +30,8 @@ from .container import read_document
 from .names import KHR, KNOWN_EXTENSIONS, VENDOR
 from .primitive import PrimitiveData, decode_primitive, decode_targets
 
+_WXYZ = np.array([3, 0, 1, 2])
+
 
 def check_extensions(doc: dict[str, Any], path: Path) -> list[str]:
     """Raise for an unsupported *required* extension; return warnings for unknown optional ones."""
@@ -92,7 +94,7 @@ def _splat_primitive(doc: dict[str, Any], mesh: int) -> dict[str, Any] | None:
 def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray | None = None) -> Splats:
     """Splats from decoded arrays: quaternions renormalised (a zero one is an error), ranges checked."""
     q = p.quats_xyzw if quats_xyzw is None else quats_xyzw
-    wxyz = np.ascontiguousarray(q[..., [3, 0, 1, 2]], dtype=np.float32)
+    wxyz = np.take(np.asarray(q, np.float32), _WXYZ, axis=-1)  # a gather of 4-byte items: one pass
     norm2 = np.einsum("ij,ij->i", wxyz, wxyz)
     if np.all(np.abs(norm2 - 1.0) <= 4e-7):  # unit to float32 precision already (float files)
         unit, bad = wxyz, np.zeros(wxyz.shape[0], bool)
@@ -102,12 +104,12 @@ def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray |
         i = int(np.argwhere(bad)[0][0])
         raise FormatError("zero or non-finite quaternion", path=path, element=where, index=i,
                           attribute="KHR_gaussian_splatting:ROTATION", value=q[i].tolist())
-    # one cheap pass each (a float64 sum is finite iff every value is; min/max catch NaN too) and the
-    # locating pass only when something is wrong
+    # one cheap pass each (see _maybe_finite; min/max catch NaN too) and the locating pass only when
+    # something may be wrong (a locating pass that finds nothing means the sum merely overflowed)
     checks = [
-        (np.isfinite(p.means.sum(dtype=np.float64)), lambda: ~np.all(np.isfinite(p.means), axis=1), p.means,
+        (_maybe_finite(p.means), lambda: ~np.all(np.isfinite(p.means), axis=1), p.means,
          "POSITION", "not finite"),
-        (np.isfinite(p.sh.sum(dtype=np.float64)), lambda: ~np.all(np.isfinite(p.sh), axis=(1, 2)), p.sh[:, 0],
+        (_maybe_finite(p.sh), lambda: ~np.all(np.isfinite(p.sh), axis=(1, 2)), p.sh[:, 0],
          "KHR_gaussian_splatting:SH_DEGREE_*", "not finite"),
         (p.scales.min() >= 0, lambda: ~np.all(p.scales >= 0, axis=1), p.scales, "KHR_gaussian_splatting:SCALE",
          "σ must be ≥ 0"),
@@ -118,11 +120,22 @@ def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray |
         if ok:
             continue
         mask = locate()
+        if not mask.any():
+            continue
         i = int(np.argwhere(mask)[0][0])
         v = values[i]
         raise FormatError(f"{message} ({int(mask.sum())} splats in all)", path=path, element=where, index=i,
                           attribute=name, value=v.tolist() if isinstance(v, np.ndarray) else float(v))
     return Splats(means=p.means, quats=unit, scales=p.scales, opacities=p.opacities, sh=p.sh)
+
+
+def _maybe_finite(values: np.ndarray) -> bool:
+    """False when ``values`` may hold a NaN or ±inf: one SIMD float32 sum, no temporaries.
+
+    NaN and ±inf always make the sum non-finite, so True proves every value finite; False may
+    also come from finite values whose float32 sum overflows (the caller then locates exactly).
+    """
+    return bool(np.isfinite(np.add.reduce(values.reshape(-1), dtype=np.float32)))
 
 
 def _xyzw_frames_to_wxyz(q: np.ndarray, path: Path) -> np.ndarray:

@@ -10,7 +10,6 @@ extension.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,21 +21,19 @@ from ...frame import GLTF
 from ...motion import BakedMotion
 from ...splats import Splats
 from ...transforms import TransformedMotion, convert_frame
-from ...transforms.sh_rotation import sh_rotator
-from .builder import ARRAY_BUFFER, DocumentBuilder, color_fallback, quantize_signed, quantize_unit
+from .builder import ARRAY_BUFFER, DocumentBuilder, quantize_signed, quantize_unit
 from .container import LazyBlock, write_glb, write_gltf
 from .names import KHR, OPACITY, ROTATION, SCALE, VENDOR, VENDOR_VERSION, sh_names
 from .options import GltfWriteOptions
+from .sh_stream import ShColorStream
 
 GENERATOR = "animus3d_io"
-_SH_CHUNK = 1 << 15
+_XYZW = np.array([1, 2, 3, 0])
 
 
 def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    out = np.empty(q.shape, np.float32)
-    out[..., :3] = q[..., 1:]
-    out[..., 3] = q[..., 0]
-    return out
+    """``[..., 4]`` w,x,y,z → x,y,z,w (a gather of 4-byte items: exact, one pass)."""
+    return np.take(np.asarray(q, np.float32), _XYZW, axis=-1)
 
 
 class _Base:
@@ -63,29 +60,19 @@ def _encode_unit(b: DocumentBuilder, values: np.ndarray, enc: str, what: str) ->
     return b.accessor(raw, normalized=True, vertex=True), decoded
 
 
-def _rotated_chunks(sh: np.ndarray, rotation: np.ndarray) -> Iterator[np.ndarray]:
-    """``rotate_sh(sh, rotation)`` in chunks, all written into one reused buffer."""
-    rotate = sh_rotator(rotation, sh.shape[1])
-    buf = np.empty((min(_SH_CHUNK, sh.shape[0]),) + sh.shape[1:], np.float32)
-    for i in range(0, sh.shape[0], _SH_CHUNK):
-        part = sh[i : i + _SH_CHUNK]
-        yield rotate(part, out=buf[: part.shape[0]])
-
-
-def _sh_accessors(b: DocumentBuilder, sh: np.ndarray, rotation: np.ndarray | None) -> dict[str, int]:
+def _sh_accessors(b: DocumentBuilder, stream: ShColorStream) -> dict[str, int]:
     """One bufferView holding ``[N, K, 3]`` as is, one accessor per coefficient (stride K·12).
 
-    With ``rotation``, the coefficients are rotated chunk by chunk while the file is written
-    (exactly :func:`~animus3d_io.transforms.rotate_sh`), so the rotated copy is never held whole.
+    The bytes stream from ``stream`` while the file is written: rotated chunk by chunk when the
+    frame changes (exactly :func:`~animus3d_io.transforms.rotate_sh`), so the rotated copy is never
+    held whole, and COLOR_0 is computed from the same cache-resident chunks.
     """
+    sh = stream.sh
     k = sh.shape[1]
     names = sh_names({1: 0, 4: 1, 9: 2, 16: 3}[k])
     if k == 1:
         return {names[0]: b.accessor(np.ascontiguousarray(sh[:, 0, :]), vertex=True)}
-    block: np.ndarray | LazyBlock = sh
-    if rotation is not None:
-        block = LazyBlock(sh.shape[0] * k * 12, lambda: _rotated_chunks(sh, rotation))
-    view = b.buffer_view(block, stride=k * 12, target=ARRAY_BUFFER)
+    view = b.buffer_view(LazyBlock(stream.sh_nbytes, stream.sh_chunks), stride=k * 12, target=ARRAY_BUFFER)
     return {name: b.accessor(sh, view=view, byte_offset=12 * i, count=sh.shape[0], components=3)
             for i, name in enumerate(names)}
 
@@ -114,25 +101,24 @@ def _primitive_attributes(
     else:
         attrs[OPACITY], do = _encode_unit(b, s.opacities, opts.opacity, "opacity")
     sh_keys = sh_names(s.sh_degree)
+    stream = ShColorStream(s.sh, s.opacities, color_space, sh_rotation, opts.color_fallback)
     if all(k in shared for k in sh_keys):
         attrs.update({k: shared[k] for k in sh_keys})
     else:
-        attrs.update(_sh_accessors(b, s.sh, sh_rotation))
+        attrs.update(_sh_accessors(b, stream))
     if opts.color_fallback:
         if "COLOR_0" in shared:
             attrs["COLOR_0"] = shared["COLOR_0"]
         else:
-            attrs["COLOR_0"] = _color_accessor(b, s, color_space)
+            attrs["COLOR_0"] = _color_accessor(b, stream)
     return _Base(attrs, dq, ds, do)
 
 
-def _color_accessor(b: DocumentBuilder, s: Splats, color_space: str) -> int:
-    """COLOR_0 (normalized ubyte RGBA), computed chunk by chunk while the file is written."""
-    n = s.count
-    dc, opac = s.sh[:, 0, :], s.opacities
-    chunks = lambda: (color_fallback(dc[i : i + _SH_CHUNK], opac[i : i + _SH_CHUNK], color_space)  # noqa: E731
-                      for i in range(0, n, _SH_CHUNK))
-    view = b.buffer_view(LazyBlock(n * 4, chunks), target=ARRAY_BUFFER)
+def _color_accessor(b: DocumentBuilder, stream: ShColorStream) -> int:
+    """COLOR_0 (normalized ubyte RGBA): filled in by the SH block's pass (written just before it),
+    else computed chunk by chunk while the file is written."""
+    n = stream.count
+    view = b.buffer_view(LazyBlock(n * 4, stream.color_chunks), target=ARRAY_BUFFER)
     # the array only tells the accessor its element type; the bytes come from the lazy view
     return b.accessor(np.zeros((0, 4), np.uint8), view=view, count=n, components=4, normalized=True)
 

@@ -1,0 +1,280 @@
+"""The rows of a 3DGS PLY vertex element: decode them into splats, encode splats into them.
+
+:func:`decode` reads a binary body in cache-sized chunks straight from the file (ASCII bodies,
+and binary bodies after list elements, are parsed by plyfile) and turns each chunk into
+activated splat arrays, checking every value; :class:`Encoder` does the reverse for the writer.
+Values are activated in float64 by :mod:`animus3d_io.activations`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..activations import log_scale, logit, normalize_quats
+from ..errors import FormatError, Problem
+from ..splats import Splats
+from .ply_header import ELEMENT, NORMALS, PlyHeader, SplatLayout
+
+CHUNK_BYTES = 1 << 20
+"""Rows are decoded and encoded in chunks of about this many bytes (1 MiB)."""
+
+
+class Decoder:
+    """Turns chunks of raw vertex rows into activated splat arrays, checking every value.
+
+    Each chunk is decoded while it sits in cache: columns are gathered with flat ``np.take``
+    straight into the preallocated outputs (or small per-chunk buffers), and the activations run
+    on the chunk in float64 with ``out=`` buffers, in exactly the operation order of
+    :mod:`animus3d_io.activations` (so results are bit-identical to calling it; any row that
+    needs a report goes through those functions themselves).
+    """
+
+    def __init__(self, layout: SplatLayout, row_dtype: np.dtype, n: int, path: Path, collect: bool) -> None:
+        self.layout, self.path, self.collect = layout, path, collect
+        bases = {row_dtype.fields[name][0].str[1:] for name in row_dtype.names}
+        self.uniform = len(bases) == 1
+        if self.uniform:
+            self.base = np.dtype(row_dtype.fields[row_dtype.names[0]][0])
+            order = list(row_dtype.names)
+        else:
+            order = list(layout.core)
+        self.width = len(order)
+        col = {name: i for i, name in enumerate(order)}
+        self.core_cols = np.array([col[c] for c in layout.core])
+        self.mean_cols = np.array([col[c] for c in ("x", "y", "z")])
+        self.sh_cols = np.array([col[c] for c in layout.sh_columns])
+        self.op_col = col["opacity"]
+        self.scale_cols = np.array([col[f"scale_{i}"] for i in range(3)])
+        self.rot_cols = np.array([col[f"rot_{i}"] for i in range(4)])
+        self.extra_cols = {name: col[name] for name in layout.extras} if self.uniform else {}
+        self.rows = max(256, CHUNK_BYTES // max(row_dtype.itemsize, 1))
+        k = (layout.sh_degree + 1) ** 2
+        self.means = np.empty((n, 3), np.float32)
+        self.sh = np.empty((n, k, 3), np.float32)
+        self.opacities = np.empty(n, np.float32)
+        self.scales = np.empty((n, 3), np.float32)
+        self.quats = np.empty((n, 4), np.float32)
+        self.extras = {name: np.empty(n, row_dtype.fields[name][0].newbyteorder("=")) for name in layout.extras}
+        self.findings: dict[tuple[str, str], list[Any]] = {}
+        self._flat: dict[str, np.ndarray] = {}
+        rows = min(self.rows, n)
+        self._x, self._e, self._den, self._ge = np.empty((4, rows), np.float64)  # float64 scratch
+        self._q, self._sq = np.empty((2, rows, 4), np.float64)
+        self._raw: dict[np.dtype, np.ndarray] = {}
+
+    def _index(self, key: str, cols: np.ndarray, n: int) -> np.ndarray:
+        """Flat indices of ``block[r, cols[j]]`` for rows ``0..n-1``, row-major (cached per key)."""
+        if key not in self._flat:
+            self._flat[key] = (np.arange(self.rows)[:, None] * self.width + cols[None, :]).ravel()
+        return self._flat[key][: n * len(cols)]
+
+    def _gather(self, block: np.ndarray, key: str, cols: np.ndarray, out: np.ndarray) -> None:
+        """``out[r, j] = block[r, cols[j]]`` as one flat take (fast for any column order)."""
+        idx = self._index(key, cols, block.shape[0])
+        if block.dtype == out.dtype and out.flags.c_contiguous:
+            np.take(block.reshape(-1), idx, out=out.reshape(-1), mode="clip")
+        else:
+            out[...] = np.take(block.reshape(-1), idx, mode="clip").reshape(out.shape)
+
+    def _columns(self, block: np.ndarray, key: str, cols: np.ndarray) -> np.ndarray:
+        """``block[:, cols]`` as a contiguous ``[n, len(cols)]`` array in a reused buffer."""
+        n = block.shape[0]
+        buf = self._raw.get(block.dtype)
+        if buf is None:
+            buf = self._raw[block.dtype] = np.empty(min(self.rows, len(self.means)) * 4, block.dtype)
+        out = buf[: n * len(cols)].reshape(n, len(cols))
+        np.take(block.reshape(-1), self._index(key, cols, n), out=out.reshape(-1), mode="clip")
+        return out
+
+    def feed(self, start: int, chunk: np.ndarray) -> None:
+        """Decode rows ``start .. start+len(chunk)`` given as a structured array."""
+        n = len(chunk)
+        stop = start + n
+        if self.uniform:
+            block = chunk.view(self.base).reshape(n, self.width)
+            if not block.dtype.isnative:
+                block = block.astype(block.dtype.newbyteorder("="))
+        else:
+            block = np.empty((n, self.width), np.float64)
+            for j, name in enumerate(self.layout.core):
+                block[:, j] = chunk[name]
+        # max and min propagate NaN and show ±Inf: cheaper than a sum, same verdict
+        if n and not (np.isfinite(block.max()) and np.isfinite(block.min())):
+            self._nonfinite(block, start)
+        self._gather(block, "means", self.mean_cols, self.means[start:stop])
+        self._gather(block, "sh", self.sh_cols, self.sh[start:stop])
+        self._sigmoid(block[:, self.op_col], self.opacities[start:stop])
+        scales = self.scales[start:stop]
+        with np.errstate(over="ignore"):  # an overflow is reported just below, with its row
+            np.exp(self._columns(block, "scales", self.scale_cols), out=scales, dtype=np.float64)
+        if not np.isfinite(scales.sum()):
+            self._overflow(block, scales, start)
+        self._normalize(block, start)
+        for name, out in self.extras.items():
+            out[start:stop] = block[:, self.extra_cols[name]] if self.uniform else chunk[name]
+
+    def _sigmoid(self, raw: np.ndarray, out: np.ndarray) -> None:
+        """``out = sigmoid(raw)``, :func:`~animus3d_io.activations.sigmoid`'s float64 steps in place."""
+        n = len(raw)
+        x, e, den, ge = self._x[:n], self._e[:n], self._den[:n], self._ge[:n]
+        np.copyto(x, raw)
+        np.abs(x, out=e)
+        np.negative(e, out=e)
+        np.exp(e, out=e)  # e = exp(-|x|) in (0, 1]
+        np.add(1.0, e, out=den)
+        np.greater_equal(x, 0.0, out=ge)  # 1.0 where x >= 0, else 0.0
+        np.maximum(e, ge, out=e)  # = where(x >= 0, 1, e) exactly, since 0 <= e <= 1
+        np.divide(e, den, out=out)  # in float64, rounded once to float32 like astype
+
+    def _normalize(self, block: np.ndarray, start: int) -> None:
+        """Unit quaternions, :func:`~animus3d_io.activations.normalize_quats`'s float64 steps in place."""
+        n = block.shape[0]
+        q, sq, norm = self._q[:n], self._sq[:n], self._e[:n]
+        np.copyto(q, self._columns(block, "rots", self.rot_cols))
+        np.multiply(q, q, out=sq)
+        np.add(sq[:, 0], sq[:, 1], out=norm)
+        np.add(norm, sq[:, 2], out=norm)
+        np.add(norm, sq[:, 3], out=norm)  # linalg.norm's order
+        np.sqrt(norm, out=norm)
+        out = self.quats[start:start + n]
+        if n and norm.min() > 0 and np.isfinite(norm.max()):
+            for j in range(4):
+                np.divide(q[:, j], norm, out=out[:, j])
+            return
+        raw_q = block[:, self.rot_cols]
+        quats, bad = normalize_quats(raw_q)
+        if bad.any():
+            self._zero_quats(raw_q, bad, start)
+        out[...] = quats
+
+    def _report(self, kind: str, name: str, row: int, value: Any, message: str, count: int) -> None:
+        if not self.collect:
+            raise FormatError(message, path=self.path, element=ELEMENT, index=row, attribute=name, value=value)
+        entry = self.findings.setdefault((kind, name), [row, value, message, 0])
+        entry[3] += count
+
+    def _nonfinite(self, block: np.ndarray, start: int) -> None:
+        bad = ~np.isfinite(block[:, self.core_cols])
+        for j in np.flatnonzero(bad.any(axis=0)):
+            rows = np.flatnonzero(bad[:, j])
+            value = float(block[rows[0], self.core_cols[j]])
+            self._report("nonfinite", self.layout.core[j], start + int(rows[0]), value,
+                         "not finite: NaN and Inf raw values are reported, never dropped", len(rows))
+
+    def _overflow(self, block: np.ndarray, scales: np.ndarray, start: int) -> None:
+        raw = block[:, self.scale_cols]
+        bad = ~np.isfinite(scales) & np.isfinite(raw)
+        for j in np.flatnonzero(bad.any(axis=0)):
+            rows = np.flatnonzero(bad[:, j])
+            self._report("overflow", f"scale_{j}", start + int(rows[0]), float(raw[rows[0], j]),
+                         "σ = exp(raw) overflows float32 (a raw log-scale must be below 88.7)", len(rows))
+
+    def _zero_quats(self, raw_q: np.ndarray, bad: np.ndarray, start: int) -> None:
+        zero = np.flatnonzero(bad & (raw_q == 0).all(axis=1))
+        if len(zero):
+            self._report("zero", "rot_0..rot_3", start + int(zero[0]), [0.0, 0.0, 0.0, 0.0],
+                         "zero quaternion: no rotation can be recovered from it", len(zero))
+
+    def splats(self) -> Splats:
+        """The decoded splats (call after every row was fed)."""
+        return Splats(self.means, self.quats, self.scales, self.opacities, self.sh, self.extras)
+
+    def problems(self) -> list[Problem]:
+        """The collected findings as :class:`Problem` (``collect=True`` only)."""
+        return [Problem(f"{ELEMENT}.{name}", row, value, message, count=count)
+                for (_, name), (row, value, message, count) in self.findings.items()]
+
+
+def decode(path: Path, header: PlyHeader, layout: SplatLayout, collect: bool) -> Decoder:
+    vertex = layout.element
+    if header.encoding != "ascii" and header.elements[0].name == ELEMENT:
+        row_dtype = vertex.dtype(header.byte_order)
+        decoder = Decoder(layout, row_dtype, vertex.count, path, collect)
+        rows = decoder.rows
+        buf = np.empty(rows * row_dtype.itemsize, np.uint8)
+        view = memoryview(buf)
+        with open(path, "rb") as fh:
+            fh.seek(header.body_offset)
+            for start in range(0, vertex.count, rows):
+                n = min(rows, vertex.count - start)
+                size = n * row_dtype.itemsize
+                got = fh.readinto(view[:size])
+                if got != size:  # the file shrank after the size check
+                    raise FormatError("truncated while reading", path=path, element=ELEMENT, index=start + got //
+                                      row_dtype.itemsize)
+                decoder.feed(start, buf[:size].view(row_dtype))
+        return decoder
+    data = plyfile_vertices(path)
+    decoder = Decoder(layout, data.dtype, len(data), path, collect)
+    for start in range(0, len(data), decoder.rows):
+        decoder.feed(start, data[start:start + decoder.rows])
+    return decoder
+
+
+def plyfile_vertices(path: Path) -> np.ndarray:
+    """The vertex rows parsed by plyfile (ASCII, or binary files with list elements first)."""
+    from plyfile import PlyData, PlyElementParseError, PlyHeaderParseError
+
+    try:
+        data = PlyData.read(str(path))[ELEMENT].data  # a path: plyfile closes its own text wrapper
+    except PlyElementParseError as exc:
+        raise FormatError(exc.message, path=path, element=exc.element.name if exc.element else None,
+                          index=exc.row, attribute=exc.prop.name if exc.prop else None) from None
+    except PlyHeaderParseError as exc:
+        raise FormatError(f"header: {exc.message}", path=path, value=exc.line) from None
+    return np.ascontiguousarray(data)
+
+
+class Encoder:
+    """Fills chunks of rows in the written layout from activated splat arrays."""
+
+    def __init__(self, splats: Splats, fields: list[tuple[str, str]], columns: dict[str, np.ndarray]) -> None:
+        self.s, self.fields, self.columns = splats, fields, columns
+        self.dtype = np.dtype(fields)
+        self.uniform = all(code == "<f4" for _, code in fields)
+        self.width = len(fields)
+        k = (splats.sh_degree + 1) ** 2
+        # position of file column (dc_c, then f_rest channel-major) inside a flattened sh row [k*3]
+        self.sh_src = np.array([c for c in range(3)] + [kk * 3 + c for c in range(3) for kk in range(1, k)])
+        self.rows = max(256, CHUNK_BYTES // self.dtype.itemsize)
+        self.flat = (np.arange(self.rows)[:, None] * (3 * k) + self.sh_src[None, :]).ravel()
+        self.sh_tmp = np.empty((self.rows, self.sh_src.size), np.float32)
+
+    def core_block(self, i: int, j: int, out: np.ndarray) -> None:
+        """Write the core columns of rows i..j into ``out[:, :14+3(K-1)]`` (float32 ``[n, C]``)."""
+        s, n = self.s, j - i
+        k3 = self.sh_src.size
+        out[:, 0:3] = s.means[i:j]
+        for c, name in enumerate(NORMALS):
+            out[:, 3 + c] = self.columns[name][i:j] if name in self.columns else 0.0
+        tmp = self.sh_tmp[:n]
+        np.take(s.sh[i:j].reshape(-1), self.flat[: n * k3], out=tmp.reshape(-1), mode="clip")
+        out[:, 6:6 + k3] = tmp
+        out[:, 6 + k3] = logit(s.opacities[i:j])
+        out[:, 7 + k3:10 + k3] = log_scale(s.scales[i:j])
+        out[:, 10 + k3:14 + k3] = s.quats[i:j]
+
+    def chunks(self) -> Any:
+        """Yield ``[n]`` structured (or ``[n, C]`` float32) chunks of encoded rows."""
+        n_core = 14 + self.sh_src.size
+        if self.uniform:
+            buf = np.empty((self.rows, self.width), "<f4")
+        else:
+            buf = np.empty(self.rows, self.dtype)
+            core = np.empty((self.rows, n_core), "<f4")
+        for i in range(0, self.s.count, self.rows):
+            j = min(i + self.rows, self.s.count)
+            if self.uniform:
+                out = buf[: j - i]
+                self.core_block(i, j, out)
+                for c, (name, _) in enumerate(self.fields[n_core:], start=n_core):
+                    out[:, c] = self.columns[name][i:j]
+            else:
+                out, blk = buf[: j - i], core[: j - i]
+                self.core_block(i, j, blk)
+                for c, (name, _) in enumerate(self.fields):
+                    out[name] = blk[:, c] if c < n_core and name not in self.columns else self.columns[name][i:j]
+            yield out

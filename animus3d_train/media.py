@@ -19,8 +19,9 @@ VIDEO_SUFFIXES = (".gif", ".mp4")
 LABEL_HEIGHT = 16
 """Pixels of the text strip :func:`label_rows` draws above each row."""
 
-LOG_SCALE_KEYS = ("loss", "loss_msd", "loss_arap", "loss_tv", "grad_norm", "recovery_error")
-"""Loss-curve panels drawn on a log y axis (when every value is positive)."""
+LOG_SCALE_KEYS = ("loss", "loss_msd", "loss_arap", "loss_tv", "grad_norm")
+"""Loss-curve panels drawn on a log y axis (when every value is positive); the recovery error
+stays linear, against its no-motion baseline."""
 
 CURVE_LABELS = {
     "loss": "total loss",
@@ -216,7 +217,6 @@ def plot_loss_curves(
         if name == "recovery_error" and baseline is not None:
             ax.axhline(baseline, ls="--", color="gray", lw=1, label=f"no motion ({baseline:.3g})")
             ax.set_ylim(bottom=0)
-            ax.set_yscale("linear")
             ax.legend(fontsize=7, loc="upper right")
         ax.set_ylabel(CURVE_LABELS.get(name, name), fontsize=8)
         ax.tick_params(labelsize=7)

@@ -66,46 +66,65 @@ def raw_write(asset: SplatAsset, path: Path) -> None:
             asset.motion.offsets.tofile(fh)
 
 
+def load_average() -> str:
+    """The 1-minute load average (other jobs share the cores: a ratio is only as good as its run)."""
+    try:
+        return Path("/proc/loadavg").read_text().split()[0]
+    except OSError:
+        return "?"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000)
     parser.add_argument("--frames", type=int, default=0, help="also time a morph animation with this many frames")
-    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--repeat", type=int, default=2, help="best of this many runs for every timing")
     args = parser.parse_args()
     asset = make_asset(args.n, 0)
+    print(f"{args.n:,} splats, SH degree 3; best of {args.repeat}; load average {load_average()} at start")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         ply, glb, raw = tmp / "in.ply", tmp / "ours.glb", tmp / "raw.bin"
         animus3d_io.save(asset, ply)
-        print(f"{args.n:,} splats, SH degree 3, frame RDF (converted to glTF's RUB with SH rotation)")
         rub = convert_frame(asset, "RUB")
+        inputs = {"RUB": rub, "RDF": asset}  # RDF: the frame change (with SH) happens while writing
         t_raw = timed(lambda: raw_write(asset, raw), args.repeat, raw)
-        t_write = timed(lambda: animus3d_io.save(asset, glb, validate=False), args.repeat, glb)
-        t_write_rub = timed(lambda: animus3d_io.save(rub, glb, validate=False), args.repeat, glb)
-        t_ply_glb = timed(lambda: animus3d_io.save(animus3d_io.load(ply), glb, validate=False), args.repeat, glb)
+        t_write = {code: timed(lambda a=a: animus3d_io.save(a, glb, validate=False), args.repeat, glb)
+                   for code, a in inputs.items()}
+        t_read: dict[str, float] = {}
+        for code, a in inputs.items():
+            animus3d_io.save(a, glb, validate=False)
+            t_read[code] = timed(lambda: animus3d_io.load(glb), args.repeat)  # as stored: RUB
+        # the RDF file read back in the frame it was written from (a full frame change on read)
+        t_read["RDF→RDF"] = timed(lambda: animus3d_io.load(glb, frame="source"), args.repeat)
         t_raw_read = timed(lambda: np.fromfile(glb, dtype=np.uint8), args.repeat)
-        t_read = timed(lambda: animus3d_io.load(glb), args.repeat)
+        t_raw = min(t_raw, timed(lambda: raw_write(asset, raw), args.repeat, raw))  # again, after ours
+        t_ply_glb = timed(lambda: animus3d_io.save(animus3d_io.load(ply), glb, validate=False), args.repeat, glb)
         size = glb.stat().st_size
         print(f"  GLB size {size / 2**20:.1f} MiB (raw arrays {raw.stat().st_size / 2**20:.1f} MiB)")
-        print(f"  raw numpy write      {t_raw:7.3f} s")
-        print(f"  ours write GLB, RUB  {t_write_rub:7.3f} s   ratio vs raw write {t_write_rub / t_raw:5.2f}x "
-              "(target ≤ 2)"
-              "  [asset already in glTF's frame]")
-        print(f"  ours write GLB, RDF  {t_write:7.3f} s   ratio vs raw write {t_write / t_raw:5.2f}x"
-              "  [includes the RDF→RUB change with SH rotation]")
-        print(f"  raw numpy read       {t_raw_read:7.3f} s")
-        print(f"  ours read GLB        {t_read:7.3f} s   ratio vs raw read  {t_read / t_raw_read:5.2f}x")
+        print(f"  raw numpy write        {t_raw:7.3f} s")
+        for code in inputs:
+            note = "already in glTF's frame" if code == "RUB" else "RDF→RUB change, SH included, fused into the write"
+            ratio = t_write[code] / t_raw
+            print(f"  ours write GLB, {code}   {t_write[code]:7.3f} s   ratio vs raw write {ratio:5.2f}x (target ≤ 2)"
+                  f"  [{note}]")
+        print(f"  raw numpy read         {t_raw_read:7.3f} s")
+        notes = {"RUB": "file written from RUB", "RDF": "file written from RDF, read as stored (RUB)",
+                 "RDF→RDF": "file written from RDF, read with frame='source' (converted back)"}
+        for code, note in notes.items():
+            ratio = t_read[code] / t_raw_read
+            print(f"  ours read GLB, {code:7s} {t_read[code]:7.3f} s   ratio vs raw read  {ratio:5.2f}x  [{note}]")
         if SPLAT_TRANSFORM.exists() and shutil.which("node"):
             st_out = tmp / "st.glb"
             cmd = [str(SPLAT_TRANSFORM), "-q", "-w", str(ply), str(st_out)]
             t_st = timed(lambda: subprocess.run(cmd, check=True, capture_output=True), args.repeat, st_out)
             print(f"  splat-transform PLY→GLB {t_st:7.3f} s")
-            print(f"  ours PLY→GLB         {t_ply_glb:7.3f} s   ratio vs splat-transform {t_ply_glb / t_st:5.2f}x "
+            print(f"  ours PLY→GLB           {t_ply_glb:7.3f} s   ratio vs splat-transform {t_ply_glb / t_st:5.2f}x "
                   "(target ≤ 1)")
             t_st_read = timed(lambda: animus3d_io.load(st_out), 1)
-            print(f"  ours read their GLB  {t_st_read:7.3f} s")
+            print(f"  ours read their GLB    {t_st_read:7.3f} s")
         else:
-            print(f"  ours PLY→GLB         {t_ply_glb:7.3f} s   (splat-transform not installed: no ratio)")
+            print(f"  ours PLY→GLB           {t_ply_glb:7.3f} s   (splat-transform not installed: no ratio)")
         if args.frames:
             anim = make_asset(args.n, args.frames)
             t_raw_a = timed(lambda: raw_write(anim, raw), args.repeat, raw)
@@ -113,6 +132,7 @@ def main() -> None:
             t_anim_read = timed(lambda: animus3d_io.load(glb), args.repeat)
             print(f"  morph, {args.frames} frames: write {t_anim:.3f} s ({t_anim / t_raw_a:.2f}x raw), "
                   f"read {t_anim_read:.3f} s, {glb.stat().st_size / 2**20:.1f} MiB")
+    print(f"  load average {load_average()} at the end")
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@
 Baselines, all on the same file and the same bytes:
 
 - read: plyfile ``PlyData.read`` plus one ``np.stack`` per attribute group (what hand-written
-  3DGS loaders do; no activation, no checks), and raw ``np.fromfile`` of the body (the floor);
-- write: raw ``ndarray.tofile`` of an already-encoded ``[N, 62]`` float32 body (the floor).
+  3DGS loaders do; no activation, no checks), and raw ``np.fromfile`` of the whole file (the floor);
+- write: raw ``ndarray.tofile`` of the whole file's bytes, already encoded (the floor).
 
 Targets: read within 2× of ``np.fromfile`` and write within 2× of ``tofile``. Timings are the
-best of ``--repeat`` runs; the file sits in the page cache, so this measures CPU work, not disk.
+best of ``--repeat`` runs (default 5), each measurement warmed up once; the file sits in the page
+cache for every reader, so this measures CPU and memory work, not disk. The machine's load average
+is printed: on a shared machine, compare ratios, not absolute times, and prefer the CPU-time ratio.
 
     python bench/ply.py              # 1M splats
     python bench/ply.py --n 200000
@@ -16,6 +18,7 @@ best of ``--repeat`` runs; the file sits in the page cache, so this measures CPU
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -47,6 +50,7 @@ def best(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
 
     The CPU time is the steadier number on a shared machine: it does not count waiting for a core.
     """
+    fn()  # warm-up: page cache, allocator, index caches
     wall, cpu = [], []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -73,24 +77,25 @@ def plyfile_loader(path: Path) -> dict[str, np.ndarray]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000, help="number of splats (default 1,000,000)")
-    parser.add_argument("--repeat", type=int, default=3, help="runs per measurement; the best is kept")
+    parser.add_argument("--repeat", type=int, default=5, help="runs per measurement; the best is kept")
     args = parser.parse_args()
     splats = make_splats(args.n)
     with tempfile.TemporaryDirectory() as tmp:
         path, raw_path = Path(tmp) / "bench.ply", Path(tmp) / "raw.bin"
         t_write = best(lambda: ply.write_splats(splats, path), args.repeat)
-        offset = ply.read_header(path).body_offset
-        body = np.fromfile(path, dtype="<f4", offset=offset).reshape(args.n, -1)
-        t_tofile = best(lambda: body.tofile(raw_path), args.repeat)
+        whole = np.fromfile(path, dtype=np.uint8)  # the same bytes, header included
+        t_tofile = best(lambda: whole.tofile(raw_path), args.repeat)
         t_read = best(lambda: ply.read_splats(path), args.repeat)
-        t_fromfile = best(lambda: np.fromfile(path, dtype="<f4", offset=offset), args.repeat)
+        t_fromfile = best(lambda: np.fromfile(path, dtype=np.uint8), args.repeat)
         t_plyfile = best(lambda: plyfile_loader(path), args.repeat)
         got, _ = ply.read_splats(path)
         size_mb = path.stat().st_size / 1e6
+        width = len(ply.read_header(path).element("vertex").properties)
     if not np.array_equal(got.sh, splats.sh):
         raise SystemExit("bench: the read-back SH differ from what was written")
-    print(f"PLY, N={args.n:,} splats, SH degree 3 ({body.shape[1]} float32/splat, {size_mb:.1f} MB), "
-          f"best of {args.repeat}")
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"PLY, N={args.n:,} splats, SH degree 3 ({width} float32/splat, {size_mb:.1f} MB), "
+          f"best of {args.repeat}; load average {load} on {os.cpu_count()} CPUs")
     print(f"{'operation':40s} {'wall s':>7s} {'cpu s':>7s} {'MB/s':>6s}  {'ratio (wall / cpu)':s}")
     rows = [
         ("write  animus3d ply.write_splats", t_write, t_tofile, "x tofile"),
@@ -104,8 +109,10 @@ def main() -> None:
         print(f"{name:40s} {wall:7.3f} {cpu:7.3f} {size_mb / wall:6.0f}  {ratio}")
     print(f"read: animus3d is {t_plyfile[0] / t_read[0]:.1f}x faster than plyfile + np.stack (wall)")
     for what, ours, floor in (("read", t_read, t_fromfile), ("write", t_write, t_tofile)):
-        ok = "met" if ours[0] <= 2 * floor[0] or ours[1] <= 2 * floor[1] else "NOT met"
-        print(f"target {what} <= 2x floor: {ok} (wall {ours[0] / floor[0]:.2f}x, cpu {ours[1] / floor[1]:.2f}x)")
+        ok = {True: "met", False: "NOT met"}
+        print(f"target {what} <= 2x floor: wall {ours[0] / floor[0]:.2f}x ({ok[ours[0] <= 2 * floor[0]]}), "
+              f"cpu {ours[1] / floor[1]:.2f}x ({ok[ours[1] <= 2 * floor[1]]})")
+
 
 if __name__ == "__main__":
     main()

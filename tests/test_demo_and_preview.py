@@ -74,7 +74,7 @@ def test_preview_of_a_static_asset_is_still_without_turntable_and_turns_with_it(
     assert main(["--quiet", "preview", str(src), "-o", str(out), "--size", "24", "--no-turntable", "--frames", "3"]) == 0
     frames, delays = _gif_frames(out)
     assert all(np.array_equal(frames[0], f) for f in frames)
-    assert sum(delays) == 3 * 130  # 3 frames at the default 8 fps (GIF delays are whole 1/100 s)
+    assert sum(delays) == 3 * 120  # 3 frames at the default 8 fps, 12/100 s each (GIF delays are whole 1/100 s)
     # with the turntable (the default for a static asset) the frames change
     turned = tmp_path / "turn.gif"
     assert main(["--quiet", "preview", str(src), "-o", str(turned), "--size", "24", "--frames", "4"]) == 0

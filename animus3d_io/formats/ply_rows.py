@@ -229,7 +229,13 @@ def plyfile_vertices(path: Path) -> np.ndarray:
 
 
 class Encoder:
-    """Fills chunks of rows in the written layout from activated splat arrays."""
+    """Fills chunks of rows in the written layout from activated splat arrays.
+
+    When every written property is ``float`` (the usual case), each chunk is built in two steps
+    that stay in cache: every group (means, normals, SH, opacity, scales, quaternions, extras) is
+    copied or activated into its own contiguous segment of a staging buffer, and one flat
+    ``np.take`` then interleaves the segments into file rows (the SH reorder included).
+    """
 
     def __init__(self, splats: Splats, fields: list[tuple[str, str]], columns: dict[str, np.ndarray]) -> None:
         self.s, self.fields, self.columns = splats, fields, columns
@@ -240,8 +246,78 @@ class Encoder:
         # position of file column (dc_c, then f_rest channel-major) inside a flattened sh row [k*3]
         self.sh_src = np.array([c for c in range(3)] + [kk * 3 + c for c in range(3) for kk in range(1, k)])
         self.rows = max(256, CHUNK_BYTES // self.dtype.itemsize)
-        self.flat = (np.arange(self.rows)[:, None] * (3 * k) + self.sh_src[None, :]).ravel()
-        self.sh_tmp = np.empty((self.rows, self.sh_src.size), np.float32)
+        if self.uniform:
+            self._plan_staging()
+        else:
+            self.flat = (np.arange(self.rows)[:, None] * (3 * k) + self.sh_src[None, :]).ravel()
+            self.sh_tmp = np.empty((self.rows, self.sh_src.size), np.float32)
+
+    def _plan_staging(self) -> None:
+        """Segments of the staging buffer, and the flat index that interleaves them into rows."""
+        rows, k3 = self.rows, self.sh_src.size
+        extras = [name for name, _ in self.fields[14 + k3:]]
+        groups = [("means", 3), *[(n, 1) for n in NORMALS if n in self.columns], ("sh", k3),
+                  ("opacity", 1), ("scales", 3), ("quats", 4), *[(n, 1) for n in extras]]
+        self.segments: list[tuple[str, int, int]] = []  # (group, offset, width); rows × width each
+        offset = 0
+        for name, width in groups:
+            self.segments.append((name, offset, width))
+            offset += rows * width
+        zeros = offset  # one zero column for the normals our writer fills in
+        self.staging = np.zeros(offset + rows, np.float32)
+        where = {name: (off, width) for name, off, width in self.segments}
+        r = np.arange(rows)[:, None]
+
+        def cols(name: str, inside: list[int] | np.ndarray) -> np.ndarray:
+            off, width = where[name]
+            return off + r * width + np.asarray(inside)[None, :]
+
+        parts = [cols("means", [0, 1, 2])]
+        parts += [cols(n, [0]) if n in where else zeros + r for n in NORMALS]
+        parts += [cols("sh", self.sh_src), cols("opacity", [0]), cols("scales", [0, 1, 2]), cols("quats", [0, 1, 2, 3])]
+        parts += [cols(n, [0]) for n in extras]
+        self.flat = np.concatenate(parts, axis=1).ravel()
+        self._x, self._t = np.empty((2, rows), np.float64)
+
+    def _fill(self, name: str, i: int, j: int, out: np.ndarray) -> None:
+        """One staging segment ``out`` (``[j-i, width]`` float32) from rows i..j."""
+        s = self.s
+        if name == "means":
+            np.copyto(out, s.means[i:j])
+        elif name == "sh":
+            np.copyto(out, s.sh[i:j].reshape(j - i, -1))
+        elif name == "opacity":
+            self._logit(s.opacities[i:j], out[:, 0])
+        elif name == "scales":
+            sigma = s.scales[i:j]
+            if j > i and sigma.min() > 0:  # nothing for log_scale to clamp (NaN fails this test)
+                np.log(sigma, out=out, dtype=np.float64)
+            else:
+                out[...] = log_scale(sigma)
+        elif name == "quats":
+            np.copyto(out, s.quats[i:j])
+        else:
+            np.copyto(out[:, 0], self.columns[name][i:j])
+
+    def _logit(self, alpha: np.ndarray, out: np.ndarray) -> None:
+        """``out = logit(alpha)``, :func:`~animus3d_io.activations.logit`'s float64 steps in place."""
+        n = len(alpha)
+        if not (n and alpha.min() > 0 and alpha.max() < 1):  # endpoints to clamp, or NaN
+            out[...] = logit(alpha)
+            return
+        a, t = self._x[:n], self._t[:n]
+        np.copyto(a, alpha)
+        np.log(a, out=t)
+        np.negative(a, out=a)
+        np.log1p(a, out=a)
+        np.subtract(t, a, out=out)  # log(a) - log1p(-a), rounded once to float32
+
+    def _staged_block(self, i: int, j: int, out: np.ndarray) -> None:
+        """Rows i..j, every property float32, into ``out`` (``[j-i, C]``)."""
+        n = j - i
+        for name, off, width in self.segments:
+            self._fill(name, i, j, self.staging[off:off + n * width].reshape(n, width))
+        np.take(self.staging, self.flat[: n * self.width], out=out.reshape(-1), mode="clip")
 
     def core_block(self, i: int, j: int, out: np.ndarray) -> None:
         """Write the core columns of rows i..j into ``out[:, :14+3(K-1)]`` (float32 ``[n, C]``)."""
@@ -269,9 +345,7 @@ class Encoder:
             j = min(i + self.rows, self.s.count)
             if self.uniform:
                 out = buf[: j - i]
-                self.core_block(i, j, out)
-                for c, (name, _) in enumerate(self.fields[n_core:], start=n_core):
-                    out[:, c] = self.columns[name][i:j]
+                self._staged_block(i, j, out)
             else:
                 out, blk = buf[: j - i], core[: j - i]
                 self.core_block(i, j, blk)

@@ -73,7 +73,7 @@ class SignedPermutation:
         src = v.reshape(rows, self.width)
         dst = out.reshape(rows, self.width)
         if self._gather is not None:
-            np.take(src, self._gather, axis=1, out=dst)
+            np.take(src, self._gather, axis=1, out=dst, mode="wrap")  # valid indices; "raise" would buffer
             src = dst
         self._multiply(src, dst, rows)
         return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -143,6 +144,19 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
 _SRGB_TABLE = np.rint(255.0 * srgb_to_linear(np.arange(65536) / 65535.0)).astype(np.uint8)
 
 
+_COLOR_CHUNK = 1 << 12
+
+
+@lru_cache(maxsize=4)
+def _interleave(n: int) -> np.ndarray:
+    """Gather order turning ``[R₀G₀B₀ … R_{n-1}G_{n-1}B_{n-1} A₀ … A_{n-1}]`` into ``[n, 4]`` RGBA."""
+    i = np.arange(n, dtype=np.intp)
+    order = np.empty((n, 4), np.intp)
+    order[:, :3] = 3 * i[:, None] + np.arange(3)
+    order[:, 3] = 3 * n + i
+    return order.reshape(-1)
+
+
 def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str,
                    out: np.ndarray | None = None) -> np.ndarray:
     """``[N, 4]`` uint8 linear RGBA: clamp(0.5 + C0·DC) decoded to linear, alpha = opacity.
@@ -153,19 +167,39 @@ def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str,
     ``out`` (``[N, 4]`` uint8) is filled and returned when given.
     """
     n = dc.shape[0]
-    if out is None:
-        out = np.empty((n, 4), np.uint8)
+    if out is None or not out.flags.c_contiguous:
+        done = color_fallback(dc, opacities, color_space, np.empty((n, 4), np.uint8))
+        if out is None:
+            return done
+        out[...] = done
+        return out
+    for i in range(0, n, _COLOR_CHUNK):
+        _color_chunk(dc[i : i + _COLOR_CHUNK], opacities[i : i + _COLOR_CHUNK], color_space,
+                     out[i : i + _COLOR_CHUNK])
+    return out
+
+
+def _color_chunk(dc: np.ndarray, opacities: np.ndarray, color_space: str, out: np.ndarray) -> None:
+    """:func:`color_fallback` of at most ``_COLOR_CHUNK`` splats into a C-contiguous ``out``.
+
+    The three colour bytes and the alpha byte are computed as separate contiguous runs and
+    interleaved by one gather (assigning ``out[:, :3]`` directly is a strided copy with inner
+    loops three elements long, several times slower).
+    """
+    n = dc.shape[0]
+    packed = np.empty(4 * n, np.uint8)
+    rgb = packed[: 3 * n].reshape(n, 3)
     if color_space == "srgb_rec709_display":
         # index = rint(65535 · clamp(0.5 + C0·DC, 0, 1)), computed in place in float32
         x = np.multiply(np.asarray(dc, np.float32), np.float32(SH_C0 * 65535.0))
         x += np.float32(0.5 * 65535.0 + 0.5)
         np.clip(x, 0.0, 65535.5, out=x)
-        out[:, :3] = _SRGB_TABLE[x.astype(np.uint16)]
+        np.take(_SRGB_TABLE, x.astype(np.uint16), out=rgb, mode="wrap")  # every index is < 65536
     else:
-        rgb = np.clip(np.float32(0.5) + np.float32(SH_C0) * np.asarray(dc, np.float32), 0.0, 1.0)
-        out[:, :3] = np.rint(rgb * np.float32(255.0))
+        c = np.clip(np.float32(0.5) + np.float32(SH_C0) * np.asarray(dc, np.float32), 0.0, 1.0)
+        rgb[...] = np.rint(c * np.float32(255.0))
     a = np.multiply(np.asarray(opacities, np.float32), np.float32(255.0))
     a += np.float32(0.5)
     np.clip(a, 0.0, 255.5, out=a)
-    out[:, 3] = a.astype(np.uint8)
-    return out
+    packed[3 * n :] = a.astype(np.uint8)
+    np.take(packed, _interleave(n), out=out.reshape(-1), mode="wrap")

@@ -12,6 +12,7 @@ from .frames import (
     transform_baked,
     transform_motion,
     transform_quats,
+    transform_quats_xyzw,
     transform_splats,
 )
 from .sh_rotation import rotate_sh, sh_basis, sh_rotation_blocks, sh_rotation_matrix
@@ -28,5 +29,6 @@ __all__ = [
     "transform_baked",
     "transform_motion",
     "transform_quats",
+    "transform_quats_xyzw",
     "transform_splats",
 ]

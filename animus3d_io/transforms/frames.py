@@ -114,10 +114,7 @@ def transform_quats(quats: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     Returns:
         ``[..., 4]`` float32 unit quaternions of ``M R`` (det +1) or ``(−M) R`` (det −1).
     """
-    m = check_orthogonal(rotation, "rotation")
-    proper = m if np.linalg.det(m) > 0 else -m
-    qm = matrix_to_quat(proper)
-    left = quat_multiply(qm, np.eye(4)).T  # [4, 4]: q_M ⊗ q = left @ q
+    left = _quat_left_matrix(rotation)
     q = np.asarray(quats)
     signed = signed_permutation(left)
     if signed is not None:
@@ -126,6 +123,37 @@ def transform_quats(quats: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     out = np.asarray(q, dtype=np.float64).reshape(-1, 4) @ left.T
     out /= np.linalg.norm(out, axis=-1, keepdims=True)
     return out.reshape(q.shape).astype(np.float32)
+
+
+def _quat_left_matrix(rotation: np.ndarray) -> np.ndarray:
+    """``[4, 4]`` L with ``q_M ⊗ q = L @ q`` (M replaced by −M for a mirror)."""
+    m = check_orthogonal(rotation, "rotation")
+    proper = m if np.linalg.det(m) > 0 else -m
+    qm = matrix_to_quat(proper)
+    return quat_multiply(qm, np.eye(4)).T
+
+
+_XYZW = np.array([1, 2, 3, 0])
+
+
+def transform_quats_xyzw(quats: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """:func:`transform_quats` with the result reordered to x, y, z, w (glTF's order), bit for bit.
+
+    For axis-aligned changes (every frame change) the reorder is folded into the signed
+    permutation, so it is one pass over the quaternions instead of two.
+
+    Args:
+        quats: ``[..., 4]`` unit quaternions (w, x, y, z).
+        rotation: ``[3, 3]`` orthogonal M, det ±1.
+
+    Returns:
+        ``[..., 4]`` float32 (x, y, z, w).
+    """
+    signed = signed_permutation(_quat_left_matrix(rotation))
+    if signed is None:
+        return np.take(transform_quats(quats, rotation), _XYZW, axis=-1)
+    perm, signs = signed
+    return _signed_columns(quats, perm[_XYZW], signs[_XYZW])
 
 
 def _signed_columns(values: np.ndarray, perm: np.ndarray, signs: np.ndarray) -> np.ndarray:

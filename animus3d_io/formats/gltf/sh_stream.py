@@ -55,13 +55,14 @@ class ShColorStream:
         for i in range(0, n, step):
             part = self.sh[i : i + step]
             m = part.shape[0]
-            out = part if self._rotate is None or buf is None else self._rotate(part, out=buf[:m])
+            out = part if buf is None or self._rotate is None else self._rotate(part, out=buf[:m])
+            yield out
             if self._colors is not None and self._colored == i:
-                # the DC band is never rotated; the source chunk was just read, so it is in cache
-                color_fallback(part[:, 0, :], self.opacities[i : i + m], self.color_space,
+                # resumed once the chunk is written, so it is in cache. The DC band is never rotated
+                # (its sign is +1; a NaN's payload cannot reach COLOR_0), so ``out`` gives its values
+                color_fallback(out[:, 0, :], self.opacities[i : i + m], self.color_space,
                                out=self._colors[i : i + m])
                 self._colored = i + m
-            yield out
 
     def color_chunks(self) -> Iterator[np.ndarray]:
         """COLOR_0: the values the SH pass computed, or computed here when it has not run (yet)."""

@@ -20,7 +20,7 @@ from ...errors import FormatError
 from ...frame import GLTF
 from ...motion import BakedMotion
 from ...splats import Splats
-from ...transforms import TransformedMotion, convert_frame
+from ...transforms import TransformedMotion, convert_frame, transform_quats_xyzw
 from .builder import ARRAY_BUFFER, DocumentBuilder, quantize_signed, quantize_unit
 from .container import LazyBlock, write_glb, write_gltf
 from .names import KHR, OPACITY, ROTATION, SCALE, VENDOR, VENDOR_VERSION, sh_names
@@ -79,15 +79,16 @@ def _sh_accessors(b: DocumentBuilder, stream: ShColorStream) -> dict[str, int]:
 
 def _primitive_attributes(
     b: DocumentBuilder, s: Splats, opts: GltfWriteOptions, color_space: str, shared: dict[str, int] | None = None,
-    sh_rotation: np.ndarray | None = None,
+    sh_rotation: np.ndarray | None = None, quats_xyzw: np.ndarray | None = None,
 ) -> _Base:
     """Accessors of one splat primitive; ``shared`` reuses accessors that do not change per frame.
 
-    ``sh_rotation`` (``[3, 3]``) rotates ``s.sh`` on the fly (``s.sh`` is still in the source frame).
+    ``sh_rotation`` (``[3, 3]``) rotates ``s.sh`` on the fly (``s.sh`` is still in the source frame);
+    ``quats_xyzw`` (``[N, 4]``, already converted), when given, is written instead of ``s.quats``.
     """
     shared = shared or {}
     attrs: dict[str, int] = {"POSITION": b.accessor(s.means, min_max=True, vertex=True)}
-    quats = _wxyz_to_xyzw(s.quats)
+    quats = _wxyz_to_xyzw(s.quats) if quats_xyzw is None else quats_xyzw
     if ROTATION in shared:
         attrs[ROTATION], dq = shared[ROTATION], quats
     else:
@@ -290,19 +291,29 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
         sh = sh[:, : (opts.sh_degree + 1) ** 2]
     matrix = asset.metadata.frame.matrix_to(GLTF)
     sh_rotation = None if np.array_equal(matrix, np.eye(3)) else matrix
-    # Convert everything but the higher SH bands now (the DC band does not rotate); those bands are
-    # rotated chunk by chunk as they are written, so no rotated copy of the largest array is held.
-    # (a zero placeholder band: the DC values are read from ``sh`` itself, which is not rotated here)
-    rub = convert_frame(asset.replace(splats=asset.splats.replace(sh=np.zeros((asset.count, 1, 3), np.float32))),
-                        GLTF)
+    # Convert everything but the SH now; the SH bands are rotated chunk by chunk as they are written
+    # (ShColorStream), so no rotated copy of the largest array is held (a zero placeholder band goes
+    # through convert_frame instead). Without motion nothing needs the converted w,x,y,z quaternions:
+    # they are converted straight into glTF's x,y,z,w order (one pass), and the scales, which a frame
+    # change (scale 1) leaves bit for bit as they are, are not copied.
+    light = asset.splats.replace(sh=np.zeros((asset.count, 1, 3), np.float32))
+    static = asset.motion is None and sh_rotation is not None
+    if static:
+        light = light.replace(quats=np.zeros((0, 4), np.float32), scales=np.zeros((0, 3), np.float32))
+    rub = convert_frame(asset.replace(splats=light), GLTF)
     color_space = rub.metadata.color_space
     baked = rub.baked_motion()
-    splats = rub.splats.replace(sh=sh)  # higher bands still in the source frame: see sh_rotation
+    splats = rub.splats.replace(sh=sh)  # SH still in the source frame: see sh_rotation
+    quats_xyzw = None
+    if static:
+        splats = splats.replace(quats=asset.splats.quats, scales=asset.splats.scales)  # quats: source frame!
+        quats_xyzw = transform_quats_xyzw(asset.splats.quats, matrix)
     b = DocumentBuilder(GENERATOR)
     b.doc["extensionsUsed"] = [KHR, VENDOR]
     node: dict[str, Any] = {"name": rub.metadata.name or path.stem}
     if baked is None:
-        attrs = _primitive_attributes(b, splats, opts, color_space, sh_rotation=sh_rotation).attrs
+        attrs = _primitive_attributes(b, splats, opts, color_space, sh_rotation=sh_rotation,
+                                      quats_xyzw=quats_xyzw).attrs
         node["mesh"] = b.add_mesh({"name": node["name"], "primitives": [_primitive(attrs, color_space)]})
         node_index = b.add_node(node)
         animation = None

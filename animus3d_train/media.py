@@ -176,6 +176,7 @@ def plot_loss_curves(
     keys: Sequence[str] | None = None,
     baseline: float | None = None,
     title: str | None = None,
+    notes: dict[str, str] | None = None,
 ) -> tuple[Path, str]:
     """A PNG of the logged terms against the step, one panel per term.
 
@@ -189,6 +190,7 @@ def plot_loss_curves(
             ``loss_tv``, ``grad_norm``, ``t`` and ``recovery_error`` that are not all zero.
         baseline: the recovery error of no motion (drawn on the recovery panel).
         title: a figure title.
+        notes: a short note per term, shown under its axis label (e.g. ``"weight 0: monitor only"``).
 
     Returns:
         ``(path, backend)`` with backend ``"matplotlib"`` or ``"PIL (matplotlib not installed)"``.
@@ -203,29 +205,38 @@ def plot_loss_curves(
         import matplotlib.pyplot as plt
     except ImportError:
         return _plot_pil(series, path), "PIL (matplotlib not installed)"
+    from matplotlib.ticker import NullFormatter
+
     n = max(len(series), 1)
     cols = 2 if n > 3 else 1
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 2.1 * rows), sharex=True, squeeze=False)
-    flat = list(axes.T.reshape(-1)) if cols > 1 else list(axes[:, 0])
+    flat = list(axes.T.reshape(-1))  # column by column
+    notes = dict(notes or {})
     for ax, (name, pts) in zip(flat, series.items()):
         if pts:
             xs, ys = zip(*pts)
-            ax.plot(xs, ys, lw=1.2, color="tab:red" if name == "recovery_error" else "tab:blue", label=name)
+            label = "MSD result" if name == "recovery_error" else name
+            ax.plot(xs, ys, lw=1.2, color="tab:red" if name == "recovery_error" else "tab:blue", label=label)
             if name in LOG_SCALE_KEYS and min(ys) > 0:
                 ax.set_yscale("log")
+                ax.yaxis.set_minor_formatter(NullFormatter())
         if name == "recovery_error" and baseline is not None:
             ax.axhline(baseline, ls="--", color="gray", lw=1, label=f"no motion ({baseline:.3g})")
             ax.set_ylim(bottom=0)
             ax.legend(fontsize=7, loc="upper right")
-        ax.set_ylabel(CURVE_LABELS.get(name, name), fontsize=8)
+        ylabel = CURVE_LABELS.get(name, name)
+        ax.set_ylabel(f"{ylabel}\n({notes[name]})" if name in notes else ylabel, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3, which="both")
+    used = flat[: len(series)]
     for ax in flat[len(series) :]:
         ax.set_visible(False)
-    for c in range(cols):
-        axes[-1, c].set_xlabel("MSD step", fontsize=8)
-        axes[-1, c].xaxis.set_tick_params(labelbottom=True)
+    for c in range(cols):  # the x label under the lowest visible panel of each column
+        column = [ax for ax in used if ax in list(axes[:, c])]
+        if column:
+            column[-1].set_xlabel("MSD step", fontsize=8)
+            column[-1].xaxis.set_tick_params(labelbottom=True)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()

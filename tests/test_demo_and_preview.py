@@ -71,7 +71,9 @@ def test_preview_of_a_static_asset_is_still_without_turntable_and_turns_with_it(
     np.testing.assert_array_equal(still[0], still[2])
     # the same through the CLI: identical frames (a GIF writer may merge them, so count time)
     out = tmp_path / "still.gif"
-    assert main(["--quiet", "preview", str(src), "-o", str(out), "--size", "24", "--no-turntable", "--frames", "3"]) == 0
+    assert (
+        main(["--quiet", "preview", str(src), "-o", str(out), "--size", "24", "--no-turntable", "--frames", "3"]) == 0
+    )
     frames, delays = _gif_frames(out)
     assert all(np.array_equal(frames[0], f) for f in frames)
     assert sum(delays) == 3 * 120  # 3 frames at the default 8 fps, 12/100 s each (GIF delays are whole 1/100 s)

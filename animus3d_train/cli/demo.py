@@ -26,10 +26,12 @@ from ..media import label_rows, plot_loss_curves, tile_views, write_gif
 from ..priors.reference import REFERENCE_NOTICE
 
 DEMO_PROMPT = "a figure swaying its head from side to side"
-DEMO_ITERS = 100
+DEMO_ITERS = 200
 """Default MSD steps of the demo."""
+ADAPTER_ITERS = 15
+"""Stage-1 (static adapter) steps of the demo."""
 PREVIEW_SIZE = 160
-"""Pixels per view of the demo's preview GIF (training renders are 32²)."""
+"""Pixels per view of the demo's preview GIF (training renders are 16²)."""
 RESULT_LABEL = "MSD result"
 TRUTH_LABEL = "ground truth (reference prior)"
 
@@ -53,22 +55,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def demo_config(iters: int = DEMO_ITERS, motion: str = "sway", device: str = "cpu") -> RunConfig:
     """A small, fast configuration (the paper's is 16 frames at 256² for 5k steps on a GPU).
 
-    Still the paper's method: MSD, DDIM-inversion noise, the LoRA-style static branch fitted in
-    stage 1. What is scaled down, and why (measured on the bundled figure, docs/trainer.md):
+    Still the paper's method: MSD with DDIM-inversion noise and the LoRA-style static branch
+    fitted in stage 1. Scaled down, each choice measured on the bundled figure (docs/trainer.md,
+    "The demo's settings"; relative recovery error, seed 0):
+
+    - 16² renders: one 16-pixel tile of the reference rasterizer, so a step costs ~0.24 s
+      instead of ~0.47 s at 32², and the blurrier images widen the photometric basin (80 steps:
+      0.455 at 16², 0.494 at 24²);
+    - t annealed 980 → 200 (0.299 vs 0.319 for 700 → 200, 160 steps);
+    - no ARAP or TV: the sway twists the figure, which ARAP resists (ARAP 0.2: 0.367 vs 0.319);
+    - grid / MLP lr 3e-2 / 3e-3 (grid 1e-2 barely moves in 80 steps, MLP 1e-2 diverges);
+    - a 16³×8 field with 8 features (8³×4 and 32³×8 were worse);
+    - 15 stage-1 steps, 200 MSD steps: 0.297 (seeds 1 and 2: 0.401, 0.354).
     """
     return RunConfig(
         train=TrainConfig(
             iters=iters,
-            adapter_iters=15,
+            adapter_iters=ADAPTER_ITERS,
             frames=6,
-            resolution=32,
+            resolution=16,
             checkpoint_every=max(iters // 2, 1),
             preview_every=0,
             seed=0,
             device=device,
         ),
-        guidance=GuidanceConfig(prompt=DEMO_PROMPT, cfg_scale=1.0, t_max=0.7, t_min=0.2),
-        regularizers=RegularizerConfig(tv_weight=0.0, arap_weight=0.2, arap_neighbours=8, arap_subset=512),
+        guidance=GuidanceConfig(
+            prompt=DEMO_PROMPT, cfg_scale=1.0, noise="inversion", static_branch="lora", t_max=0.98, t_min=0.2
+        ),
+        regularizers=RegularizerConfig(tv_weight=0.0, arap_weight=0.0, arap_neighbours=8, arap_subset=512),
         optim=OptimConfig(grid_lr=3e-2, mlp_lr=3e-3),
         field=MotionFieldConfig(
             grid=GridConfig(resolution=(16, 16, 16, 8), multires=(1,), features=8),
@@ -122,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f"animus3d demo: {REFERENCE_NOTICE}.")
     print("  It knows the right answer (a ground-truth motion), so this demo checks the machinery: renderer,")
-    print("  MSD guidance with DDIM-inversion noise, regularisers, optimiser and export. It is not text-to-motion.")
+    print("  stage-1 static adapter, MSD guidance with DDIM-inversion noise, optimiser and export.")
+    print("  It is not text-to-motion: the prompt is ignored.")
     asset = load_sample()
     config = demo_config(args.iters, args.motion, args.device)
     trainer = Trainer(config, asset, out / "run", quiet=getattr(args, "quiet", False))
@@ -147,6 +162,11 @@ def run(args: argparse.Namespace) -> int:
         out / "loss_curves.png",
         baseline=None if rec is None else rec["baseline"],
         title=f"animus3d demo: MSD on the bundled figure ({tc.iters} steps, reference prior)",
+        notes={
+            k: "weight 0: monitor only"
+            for k, w in (("loss_tv", config.regularizers.tv_weight), ("loss_arap", config.regularizers.arap_weight))
+            if w == 0
+        },
     )
     print(f"  trained in {result.seconds:.1f} s")
     if rec is not None:
@@ -154,12 +174,8 @@ def run(args: argparse.Namespace) -> int:
             f"  recovery error: {rec['error']:.4f}; no motion would score {rec['baseline']:.4f}; "
             f"relative {rec['relative']:.3f}"
         )
-        print(
-            "    (the mean distance, over every splat and frame, between where the trained field puts a splat and"
-        )
-        print(
-            "     where the ground-truth motion does, in unit-box units (the figure's longest side is 1); relative ="
-        )
+        print("    (the mean distance, over every splat and frame, between where the trained field puts a splat and")
+        print("     where the ground-truth motion does, in unit-box units (the figure's longest side is 1); relative =")
         print("     error / no-motion error: 1 = learned nothing, 0 = exact; lower is better)")
     for name, p in stems.items():
         status = f"FAILED: {failures[str(p)]}" if str(p) in failures else "ok"

@@ -161,6 +161,8 @@ def render_asset_frames(
         fixed = orbit_views(camera, views)
         for k, f in enumerate(clip):
             cams = orbit_views(camera, views, 360.0 * k / len(clip)) if spin else fixed
+            # loaded arrays may be read-only views of the file; torch wants writable ones
+            f = f.replace(quats=np.array(f.quats), opacities=np.array(f.opacities), sh=np.array(f.sh))
             st = SplatTensors.from_splats(transform.apply(f))
             out.append(tile_views(render(st, cams, bg).images)[0])
     return np.stack(out), (rate or DEFAULT_FPS)

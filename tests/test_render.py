@@ -324,3 +324,15 @@ def test_splat_tensor_shapes_are_checked(field: str, value: torch.Tensor, match:
     parts[field] = value
     with pytest.raises(ValueError, match=match):
         SplatTensors(**parts)
+
+
+def test_torch_sh_basis_equals_the_numpy_basis_that_sh_rotation_is_proven_on():
+    """The renderer's basis is the one tests/test_sh_rotation.py proves rotations against."""
+    from animus3d_io.transforms.sh_rotation import sh_basis as numpy_basis
+    from animus3d_train.render.sh_eval import sh_basis as torch_basis
+
+    dirs = np.random.default_rng(7).normal(size=(500, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for degree in range(4):
+        ours = torch_basis(degree, torch.from_numpy(dirs)).numpy()
+        np.testing.assert_allclose(ours, numpy_basis(dirs, degree), rtol=0, atol=1e-12)

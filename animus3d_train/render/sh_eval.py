@@ -12,18 +12,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-SH_C0 = 0.28209479177387814
-SH_C1 = 0.4886025119029199
-SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
-SH_C3 = (
-    -0.5900435899266435,
-    2.890611442640554,
-    -0.4570457994644658,
-    0.3731763325901154,
-    -0.4570457994644658,
-    1.445305721320277,
-    -0.5900435899266435,
-)
+from animus3d_io.activations import SH_C0
+from animus3d_io.transforms.sh_rotation import SH_C1, SH_C2, SH_C3  # one set of constants for both
 
 
 def sh_basis(degree: int, dirs: Tensor) -> Tensor:

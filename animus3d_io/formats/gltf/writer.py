@@ -147,7 +147,12 @@ def _delta(frame: np.ndarray, base: np.ndarray) -> np.ndarray:
 
 def _time_accessor(b: DocumentBuilder, times: np.ndarray) -> tuple[int, float]:
     shift = min(0.0, float(times[0]))
-    t32 = (times - shift).astype(np.float32)
+    t64 = times - shift
+    t32 = t64.astype(np.float32)
+    # Round every key down to a float32 at or before its true time, so that a client sampling at
+    # exactly k/fps sees frame k (a STEP flipbook would otherwise still show frame k-1 there).
+    late = t32.astype(np.float64) > t64
+    t32[late] = np.nextafter(t32[late], np.float32(-np.inf))
     if t32.size > 1 and not np.all(np.diff(t32) > 0):
         i = int(np.argmax(~(np.diff(t32) > 0)))
         raise FormatError("frame times collide in float32; glTF keyframe times must strictly increase",

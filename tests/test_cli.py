@@ -99,3 +99,21 @@ def test_formats_lists_the_table(capsys):
 def test_training_commands_are_listed_in_help(command):
     res = _run("--help")
     assert command in res.stdout
+
+
+def test_info_shows_a_motion_field_stored_through_a_frame_change(tmp_path, capsys):
+    """An RDF asset with a field is written Y-up (RUB); the field comes back wrapped, info still shows it."""
+    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig
+    from animus3d_io.field.config import GridConfig
+
+    asset = random_asset(seed=4, n=12)
+    config = MotionFieldConfig(bounds_min=(-2, -2, -2), bounds_max=(2, 2, 2), time_range=(0.0, 1.0),
+                               grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2))
+    field = MotionField.initial(config, seed=0)
+    asset = asset.replace(motion=FieldMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
+    path = tmp_path / "f.usdc"
+    animus3d_io.save(asset, path)
+    assert main(["--quiet", "info", str(path)]) == 0
+    out = capsys.readouterr().out
+    labels = [line.split("  ")[0] for line in out.splitlines()]
+    assert "field size" in labels and "field levels" in labels, out

@@ -44,6 +44,16 @@ def bounds_over_time(asset: SplatAsset) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def motion_field_of(motion: object) -> object | None:
+    """The motion field inside a motion (also through a frame change's wrapper), or None."""
+    while motion is not None:
+        field = getattr(motion, "field", None)
+        if field is not None:
+            return field
+        motion = getattr(motion, "inner", None)
+    return None
+
+
 def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
     """``(label, text)`` rows describing an asset."""
     md = asset.metadata
@@ -57,7 +67,7 @@ def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
         rows.append(("motion", "static"))
     else:
         rows.append(("motion", getattr(motion, "kind", type(motion).__name__)))
-        field = getattr(motion, "field", None)
+        field = motion_field_of(motion)
         if field is not None:
             for key, value in field.summary().items():
                 rows.append((f"field {key}", str(value)))
@@ -74,7 +84,7 @@ def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
     rows.append(("metres per unit", f"{md.meters_per_unit:g}"))
     rows.append(("colour space", md.color_space))
     memory = s.nbytes + (baked.nbytes if baked is not None else 0)
-    field = getattr(motion, "field", None)
+    field = motion_field_of(motion)
     if field is not None:
         memory += int(getattr(field, "nbytes", 0))
     rows.append(("memory", _bytes(memory)))

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from tests.strategies import random_asset
+
+# CI explores the same examples every run (a failure there is reproducible); locally they vary.
+settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True)
+settings.register_profile("dev", deadline=None)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 THIRD_PARTY = Path(__file__).resolve().parents[2] / "shared/fixtures/third_party"
 """Real files written by other software (see its README); absent outside the workspace."""

@@ -117,3 +117,28 @@ def test_info_shows_a_motion_field_stored_through_a_frame_change(tmp_path, capsy
     out = capsys.readouterr().out
     labels = [line.split("  ")[0] for line in out.splitlines()]
     assert "field size" in labels and "field levels" in labels, out
+
+
+def test_bake_rebakes_a_field_stored_through_a_frame_change(tmp_path, capsys):
+    """The RDF field comes back wrapped in RUB; `animus3d bake` re-bakes it at any fps, in RUB."""
+    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig, bake_field
+    from animus3d_io.field.config import GridConfig
+
+    rng = np.random.default_rng(5)
+    asset = random_asset(seed=5, n=16)
+    config = MotionFieldConfig(bounds_min=(-2, -2, -2), bounds_max=(2, 2, 2), time_range=(0.0, 1.0),
+                               grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2))
+    start = MotionField.initial(config, seed=0)
+    arrays = {k: (v + rng.normal(scale=0.3, size=v.shape)).astype(np.float32) for k, v in start.arrays.items()}
+    field = MotionField(config, arrays)
+    asset = asset.replace(motion=FieldMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
+    src, out = tmp_path / "f.usdc", tmp_path / "f24.usda"
+    animus3d_io.save(asset, src)
+    assert main(["--quiet", "bake", str(src), str(out), "--fps", "24"]) == 0
+    assert "baked 25 frames" in capsys.readouterr().out
+    back = animus3d_io.load(out)
+    baked = back.baked_motion()
+    assert baked.num_frames == 25 and back.metadata.frame.code == "RUB"
+    expected = bake_field(field, asset.splats, np.arange(25) / 24.0)
+    m = asset.metadata.frame.matrix_to("RUB")
+    np.testing.assert_allclose(baked.offsets, expected.offsets @ m.T, atol=1e-5)

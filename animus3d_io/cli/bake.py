@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from ..api import load, save
-from ..field import FieldMotion, rebake
+from ..field import rebake
+from .info import motion_field_of
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     asset = load(args.input, format=args.input_format)
-    if not isinstance(asset.motion, FieldMotion):
+    if motion_field_of(asset.motion) is None:
         kind = "static" if asset.motion is None else getattr(asset.motion, "kind", type(asset.motion).__name__)
         print(f"animus3d bake: error: {args.input}: holds no motion field (its motion is {kind}); "
               "only an asset with a field can be re-baked", file=sys.stderr)
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"animus3d bake: error: {exc}", file=sys.stderr)
         return 1
     outputs = save(baked_asset, args.output, format=args.format)
-    baked = baked_asset.motion.baked
+    baked = baked_asset.baked_motion()
     t0, t1 = baked.time_range
     print(f"baked {baked.num_frames} frames ({t0:.6g} s .. {t1:.6g} s, {baked_asset.metadata.fps:g} fps) "
           f"of {asset.count:,} splats -> {', '.join(str(p) for p in outputs)}")

@@ -56,10 +56,32 @@ def bake_field(field: MotionField, canonical: Splats, times: np.ndarray, chunk: 
 
 
 def _field_motion(asset: SplatAsset) -> FieldMotion:
-    if not isinstance(asset.motion, FieldMotion):
+    """The asset's field motion, also when a frame change wrapped it (``TransformedMotion``)."""
+    motion = asset.motion
+    inner = getattr(motion, "inner", None)
+    if not isinstance(motion, FieldMotion) and isinstance(inner, FieldMotion):
+        motion = inner
+    if not isinstance(motion, FieldMotion):
         kind = "none (static asset)" if asset.motion is None else repr(getattr(asset.motion, "kind", "?"))
         raise ValueError(f"asset {asset.metadata.name!r} has no motion field to bake (its motion is {kind})")
-    return asset.motion
+    return motion
+
+
+def _bake_in_field_frame(asset: SplatAsset, times: np.ndarray) -> tuple[BakedMotion, BakedMotion]:
+    """``(frames in the field's own frame, the same frames in the asset's frame)``.
+
+    They differ only when a frame change wrapped the field: the field is evaluated on the canonical
+    splats mapped back into its frame, and the frames are mapped forward, never altering the field.
+    """
+    field = _field_motion(asset).field
+    if isinstance(asset.motion, FieldMotion):
+        baked = bake_field(field, asset.splats, times)
+        return baked, baked
+    from ..transforms import transform_baked, transform_splats
+
+    sim = asset.motion.sim
+    inner = bake_field(field, transform_splats(asset.splats, sim.inverse()), times)
+    return inner, transform_baked(inner, sim)
 
 
 def bake_times(asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None,
@@ -96,8 +118,7 @@ def bake(asset: SplatAsset, times: np.ndarray | None = None, fps: float | None =
     Raises:
         ValueError: the asset's motion is not a :class:`FieldMotion`, or the times are invalid.
     """
-    field = _field_motion(asset).field
-    return bake_field(field, asset.splats, bake_times(asset, times, fps, frames))
+    return _bake_in_field_frame(asset, bake_times(asset, times, fps, frames))[1]
 
 
 def rebake(asset: SplatAsset, fps: float | None = None, frames: int | None = None) -> SplatAsset:
@@ -108,7 +129,7 @@ def rebake(asset: SplatAsset, fps: float | None = None, frames: int | None = Non
     """
     motion = _field_motion(asset)
     times = bake_times(asset, fps=fps, frames=frames)
-    baked = bake_field(motion.field, asset.splats, times)
+    inner_baked = _bake_in_field_frame(asset, times)[0]
     t0, t1 = motion.field.time_range
     if fps is not None:
         rate = float(fps)
@@ -117,4 +138,7 @@ def rebake(asset: SplatAsset, fps: float | None = None, frames: int | None = Non
     else:
         rate = (times.size - 1) / (t1 - t0)
     metadata = asset.metadata.replace(fps=rate, time_range=(t0, t1))
-    return asset.replace(motion=motion.with_baked(baked), metadata=metadata)
+    new_motion = motion.with_baked(inner_baked)
+    if not isinstance(asset.motion, FieldMotion):  # keep the frame change's wrapper around the field
+        new_motion = type(asset.motion)(new_motion, asset.motion.sim)
+    return asset.replace(motion=new_motion, metadata=metadata)

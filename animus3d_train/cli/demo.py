@@ -59,8 +59,8 @@ def demo_config(iters: int = DEMO_ITERS, motion: str = "sway", device: str = "cp
     fitted in stage 1. Scaled down, each choice measured on the bundled figure (docs/trainer.md,
     "The demo's settings"; relative recovery error, seed 0):
 
-    - 16² renders: one 16-pixel tile of the reference rasterizer, so a step costs ~0.24 s
-      instead of ~0.47 s at 32², and the blurrier images widen the photometric basin (80 steps:
+    - 16² renders: one 16-pixel tile of the reference rasterizer, so a step costs about half
+      of a 32² step (bench/trainer_cpu.py: 1.96×), and the blurrier images widen the photometric basin (80 steps:
       0.455 at 16², 0.494 at 24²);
     - t annealed 980 → 200 (0.299 vs 0.319 for 700 → 200, 160 steps);
     - no ARAP or TV: the sway twists the figure, which ARAP resists (ARAP 0.2: 0.367 vs 0.319);

@@ -51,7 +51,8 @@ class ReferenceRasterConfig:
         transmittance_min: a pixel stops before the first splat that would bring T to ≤ this.
         tile_size: side of the square pixel tiles evaluated at once.
         cull: evaluate a splat only for tiles its conservative 2-D box reaches (exact; see module doc).
-        checkpoint: recompute each chunk in the backward pass (less memory, ~1.3× the time).
+        checkpoint: recompute each chunk in the backward pass (about half the peak memory for ~1.5×
+            the time; bench/trainer_cpu.py).
         max_chunk_elements: most (image × pixel × splat) entries evaluated at once.
     """
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -71,3 +71,13 @@ def staged() -> Iterator[Stage]:
         stage.abort()
         raise
     stage.commit()
+
+
+def write_atomically(path: str | Path, write: Callable[[Path], object]) -> Path:
+    """Call ``write(tmp_path)`` for a temporary path beside ``path``, then rename it onto ``path``.
+
+    For single files written by other libraries (images, JSON); a failure leaves the old file whole.
+    """
+    with staged() as stage:
+        write(stage.reserve(path))
+    return Path(path)

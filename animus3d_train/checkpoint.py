@@ -18,6 +18,8 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from animus3d_io.atomic import write_atomically
+
 STATE_FORMAT = "animus3d.train_state"
 STATE_VERSION = 1
 
@@ -122,7 +124,8 @@ def write_checkpoint(
         folder.rmdir()
     os.replace(tmp, folder)
     latest = folder.parent / "latest.json"
-    latest.write_text(json.dumps({"checkpoint": folder.name, "step": meta.get("step")}) + "\n")
+    pointer = json.dumps({"checkpoint": folder.name, "step": meta.get("step")}) + "\n"
+    write_atomically(latest, lambda tmp: tmp.write_text(pointer))
     return folder
 
 

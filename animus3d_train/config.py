@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from animus3d_io.atomic import write_atomically
+
 NOISE_MODES = ("inversion", "random")
 STATIC_BRANCHES = ("lora", "text", "none")
 WEIGHTINGS = ("sds", "ism")
@@ -329,7 +331,8 @@ class RunConfig:
 
     def save(self, path: Path) -> None:
         """Write ``config.json`` (indented, sorted keys)."""
-        Path(path).write_text(json.dumps(self.to_json(), indent=2, sort_keys=True) + "\n")
+        text = json.dumps(self.to_json(), indent=2, sort_keys=True) + "\n"
+        write_atomically(path, lambda tmp: tmp.write_text(text))
 
     @staticmethod
     def load(path: Path) -> RunConfig:

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from animus3d_io.atomic import write_atomically
 from animus3d_io.errors import MissingDependencyError
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
@@ -112,7 +113,8 @@ def write_gif(frames: Any, path: Path, fps: float = 8.0, scale: int = 1) -> Path
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     duration = max(int(round(100.0 / fps)), 2) * 10
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0, optimize=False)
+    write_atomically(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                                                     duration=duration, loop=0, optimize=False))
     return path
 
 
@@ -240,7 +242,7 @@ def plot_loss_curves(
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)
     return path, "matplotlib"
 
@@ -265,5 +267,5 @@ def _plot_pil(series: dict[str, list[tuple[int, float]]], path: Path) -> Path:
             px = 40 + (xs - x0) / (x1 - x0) * (w - 50)
             py = top + h_panel - 20 - (ys - y0) / (y1 - y0) * (h_panel - 30)
             draw.line(list(zip(px.tolist(), py.tolist())), fill="blue", width=1)
-    img.save(path)
+    write_atomically(path, lambda tmp: img.save(tmp, format="PNG"))
     return path

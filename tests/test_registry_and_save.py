@@ -83,3 +83,21 @@ def test_importing_the_io_package_pulls_in_neither_torch_nor_pxr():
     code = "import animus3d_io, sys; print(sorted(m for m in ('torch', 'pxr', 'pygltflib') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_write_atomically_keeps_the_old_file_when_the_writer_fails(tmp_path):
+    from animus3d_io.atomic import write_atomically
+
+    target = tmp_path / "curves.png"
+    target.write_bytes(b"old image")
+
+    def half_then_fail(tmp):
+        tmp.write_bytes(b"new ima")
+        raise OSError("disk full (simulated)")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_atomically(target, half_then_fail)
+    assert target.read_bytes() == b"old image"
+    assert [p.name for p in tmp_path.iterdir()] == ["curves.png"]
+    write_atomically(target, lambda tmp: tmp.write_bytes(b"new image"))
+    assert target.read_bytes() == b"new image"

@@ -17,6 +17,13 @@ class Motion(Protocol):
 
     Every motion can be turned into baked frames, which is what formats without a native
     representation write.
+
+    Optional members, looked up with ``hasattr``/``getattr`` (a wrapper such as
+    :class:`~animus3d_io.transforms.TransformedMotion` forwards each one its inner motion has):
+    ``time_range`` ``(start, end)`` seconds; ``sample(t, canonical) -> Splats`` the exact splats at
+    ``t`` seconds (without it, baked frames are interpolated); ``validate(n) -> list[Problem]``;
+    ``changing`` and ``nbytes`` (as on :class:`BakedMotion`); ``authoritative`` (as on
+    ``FieldMotion``).
     """
 
     kind: str

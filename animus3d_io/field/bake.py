@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..asset import SplatAsset
@@ -77,11 +79,10 @@ def _bake_in_field_frame(asset: SplatAsset, times: np.ndarray) -> tuple[BakedMot
     if isinstance(asset.motion, FieldMotion):
         baked = bake_field(field, asset.splats, times)
         return baked, baked
-    from ..transforms import transform_baked, transform_splats
+    from ..transforms import transform_baked
 
-    sim = asset.motion.sim
-    inner = bake_field(field, transform_splats(asset.splats, sim.inverse()), times)
-    return inner, transform_baked(inner, sim)
+    inner = bake_field(field, asset.motion.inner_canonical(asset.splats), times)  # exactly the field's splats
+    return inner, transform_baked(inner, asset.motion.sim)
 
 
 def bake_times(asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None,
@@ -140,5 +141,5 @@ def rebake(asset: SplatAsset, fps: float | None = None, frames: int | None = Non
     metadata = asset.metadata.replace(fps=rate, time_range=(t0, t1))
     new_motion = motion.with_baked(inner_baked)
     if not isinstance(asset.motion, FieldMotion):  # keep the frame change's wrapper around the field
-        new_motion = type(asset.motion)(new_motion, asset.motion.sim)
+        new_motion = dataclasses.replace(asset.motion, inner=new_motion)
     return asset.replace(motion=new_motion, metadata=metadata)

@@ -252,7 +252,8 @@ class FieldMotion:
 
         Args:
             canonical: the asset's canonical splats.
-            atol: largest absolute difference allowed in any offset or attribute.
+            atol: largest absolute difference allowed in any offset or attribute (a quaternion is
+                compared with the field's up to its sign).
         """
         if self.baked is None:
             return []
@@ -268,7 +269,10 @@ class FieldMotion:
                 continue
             if a is None:
                 continue
-            diff = np.abs(a.astype(np.float64) - b).reshape(a.shape[0], -1).max(axis=1)
+            diff = np.abs(a.astype(np.float64) - b)
+            if name == "quats":  # q and −q are the same orientation (a glTF writer aligns hemispheres)
+                diff = np.minimum(diff.max(axis=-1), np.abs(a.astype(np.float64) + b).max(axis=-1))
+            diff = diff.reshape(a.shape[0], -1).max(axis=1)
             bad = np.flatnonzero(diff > atol)
             if bad.size:
                 out.append(Problem(f"motion.baked.{name}", int(bad[0]), float(diff[bad[0]]),

@@ -14,6 +14,7 @@ from .frames import (
     transform_quats,
     transform_quats_xyzw,
     transform_splats,
+    untransform_baked,
 )
 from .sh_rotation import rotate_sh, sh_basis, sh_rotation_blocks, sh_rotation_matrix
 
@@ -31,4 +32,5 @@ __all__ = [
     "transform_quats",
     "transform_quats_xyzw",
     "transform_splats",
+    "untransform_baked",
 ]

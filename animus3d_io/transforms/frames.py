@@ -19,11 +19,14 @@ A similarity ``x ↦ s·M·x + t`` (``M`` orthogonal, ``s > 0``) acts on a Gauss
 Output quaternions are ``q_M ⊗ q`` without sign canonicalisation (q and −q are the same
 rotation). For 180° turns about an axis (most frame changes) that product only permutes and
 negates components, which is done exactly in float32; otherwise it is computed in float64 and
-renormalised.
+renormalised. The one exception: the canonical quaternions of an asset whose motion is not baked
+(a motion field, wrapped in :class:`TransformedMotion`) may come out as ``−(q_M ⊗ q)``, the sign
+the wrapped field needs (see :class:`TransformedMotion`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,7 +117,11 @@ def transform_quats(quats: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     Returns:
         ``[..., 4]`` float32 unit quaternions of ``M R`` (det +1) or ``(−M) R`` (det −1).
     """
-    left = _quat_left_matrix(rotation)
+    return _apply_quat_left(quats, _quat_left_matrix(rotation))
+
+
+def _apply_quat_left(quats: np.ndarray, left: np.ndarray) -> np.ndarray:
+    """``[..., 4]`` float32 ``left @ q`` for a ``[4, 4]`` orthogonal ``left`` (a quaternion product)."""
     q = np.asarray(quats)
     signed = signed_permutation(left)
     if signed is not None:
@@ -195,52 +202,224 @@ def transform_splats(splats: Splats, sim: Similarity) -> Splats:
 
 def transform_baked(motion: BakedMotion, sim: Similarity) -> BakedMotion:
     """Every baked frame mapped by ``sim``: offsets rotated and scaled, quats rotated, σ scaled."""
-    lin = sim.scale * sim.rotation
+    return _map_baked(motion, sim.scale * sim.rotation, _quat_left_matrix(sim.rotation), sim.scale)
+
+
+def untransform_baked(motion: BakedMotion, sim: Similarity) -> BakedMotion:
+    """Every baked frame mapped back through ``sim``: the exact inverse of :func:`transform_baked`.
+
+    Unlike ``transform_baked(motion, sim.inverse())`` it undoes the quaternion product with the
+    conjugate of the very quaternion :func:`transform_baked` uses, so quaternions come back with
+    their sign (for a 180° turn ``q_M`` and ``q_{M⁻¹}`` are both ``(0, 1, 0, 0)``, whose product is −1).
+
+    Args:
+        motion: T frames of N splats in ``sim``'s target frame.
+        sim: the similarity the frames were mapped by.
+
+    Returns:
+        The ``[T, N, …]`` frames in ``sim``'s source frame.
+    """
+    inv = sim.inverse()
+    return _map_baked(motion, inv.scale * inv.rotation, _quat_left_matrix(sim.rotation).T, inv.scale)
+
+
+def _map_baked(motion: BakedMotion, linear: np.ndarray, left: np.ndarray, scale: float) -> BakedMotion:
+    """Offsets by the ``[3, 3]`` ``linear``, quats by the ``[4, 4]`` ``left`` product, σ times ``scale``."""
     t, n = motion.offsets.shape[:2]
-    offsets = _apply_points(motion.offsets.reshape(t * n, 3), lin, None).reshape(t, n, 3)
+    offsets = _apply_points(motion.offsets.reshape(t * n, 3), linear, None).reshape(t, n, 3)
     return BakedMotion(
         times=motion.times,
         offsets=offsets,
-        quats=None if motion.quats is None else transform_quats(motion.quats, sim.rotation),
-        scales=None if motion.scales is None else _scaled(motion.scales, sim.scale),
+        quats=None if motion.quats is None else _apply_quat_left(motion.quats, left),
+        scales=None if motion.scales is None else _scaled(motion.scales, scale),
         opacities=motion.opacities,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _Pose:
+    """The attributes of N splats that a motion moves (float32): ``means [N, 3]``, ``quats [N, 4]``,
+    ``scales [N, 3]``, ``opacities [N]``. Holds the arrays themselves, not copies."""
+
+    means: np.ndarray
+    quats: np.ndarray
+    scales: np.ndarray
+    opacities: np.ndarray
+
+    @staticmethod
+    def of(splats: Splats) -> _Pose:
+        """The pose arrays of ``splats`` (not copied)."""
+        return _Pose(splats.means, splats.quats, splats.scales, splats.opacities)
+
+    def matches(self, splats: Splats) -> bool:
+        """True when ``splats`` holds exactly these values, bit for bit."""
+        for mine, theirs in zip(self.arrays(), _Pose.of(splats).arrays()):
+            if mine is theirs:
+                continue
+            if mine.shape != theirs.shape or not np.array_equal(mine.view(np.uint32), theirs.view(np.uint32)):
+                return False
+        return True
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(means, quats, scales, opacities)``."""
+        return self.means, self.quats, self.scales, self.opacities
+
+    def applied_to(self, splats: Splats) -> Splats:
+        """``splats`` with these attributes (SH and extras kept)."""
+        return splats.replace(means=self.means, quats=self.quats, scales=self.scales, opacities=self.opacities)
+
+
+@dataclass(frozen=True, eq=False)
+class _Pin:
+    """The canonical splats a wrapped motion was made for (``inner``), and the asset canonical
+    splats they became through the wrapper's similarity (``outer``)."""
+
+    inner: _Pose
+    outer: _Pose
 
 
 @dataclass(frozen=True, eq=False)
 class TransformedMotion:
     """A non-baked motion (e.g. a motion field) authored in another frame, seen through ``sim``.
 
-    ``inner`` is defined for canonical splats ``sim⁻¹(canonical)``; baking maps the canonical
-    splats back, bakes ``inner`` and maps the frames forward, so the field itself is never
-    altered (writers that can store a field store ``inner`` plus :attr:`sim`).
+    ``inner`` is defined for canonical splats in its own frame. Baking or sampling maps the asset's
+    canonical splats back into that frame (:meth:`inner_canonical`), runs ``inner`` and maps the
+    result forward by :attr:`sim`, so the field itself is never altered (writers that can store a
+    field store ``inner`` plus :attr:`sim`).
+
+    Invariant: the asset's canonical quaternions are ``q_M ⊗ q`` for the inner canonical
+    quaternions ``q``, with ``q_M`` the quaternion :func:`transform_quats` uses for
+    ``sim.rotation``, sign included. :func:`convert_frame` and :func:`transform_asset` keep it
+    through any chain of changes (the product of each step's quaternion can be −q_M, e.g. two 180°
+    turns; they negate the canonical quaternions then), and a file that stores the canonical
+    splats plus ``sim``'s matrix keeps it too. That is what lets the inner motion see the sign it
+    was made for: a motion field adds Δq to q before normalising, and −q + Δq is a different
+    rotation than q + Δq.
+
+    Attributes of the inner motion that code inspects with ``hasattr``/``getattr``
+    (``time_range``, ``sample``, ``changing``, ``nbytes``, ``authoritative``) are forwarded, and
+    absent exactly when the inner motion lacks them. Time is unchanged by a similarity.
 
     Attributes:
         inner: the wrapped motion.
         sim: the similarity from the inner motion's frame to this asset's frame.
+        pin: set by :func:`convert_frame` and :func:`transform_asset`: the exact canonical splats
+            ``inner`` was made for and the asset canonical splats they became. While the asset's
+            canonical splats are those, bit for bit, ``inner`` is given the pinned ones, so no
+            rounding of a non-180° turn, a scale or a shift reaches it; otherwise they are mapped back.
     """
 
     inner: Motion
     sim: Similarity
+    pin: _Pin | None = field(default=None, repr=False)
 
     @property
     def kind(self) -> str:
         """The wrapped motion's kind."""
         return self.inner.kind
 
+    def _inner_attribute(self, name: str) -> object:
+        try:
+            return getattr(self.inner, name)
+        except AttributeError:
+            raise AttributeError(f"{type(self.inner).__name__!r} motion seen through a frame change has no "
+                                 f"{name!r}") from None
+
+    @property
+    def time_range(self) -> tuple[float, float]:
+        """The inner motion's ``(start, end)`` seconds; AttributeError when it has none."""
+        return self._inner_attribute("time_range")
+
+    @property
+    def changing(self) -> tuple[str, ...]:
+        """The inner motion's animated attribute names (a similarity keeps them)."""
+        return self._inner_attribute("changing")
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the inner motion (the pinned canonical arrays are an asset's, not counted)."""
+        return self._inner_attribute("nbytes")
+
+    @property
+    def authoritative(self) -> str:
+        """What the inner motion says is authoritative (``"field"`` for a motion field)."""
+        return self._inner_attribute("authoritative")
+
+    @property
+    def sample(self) -> Callable[[float, Splats], Splats]:
+        """``sample(t, canonical) -> Splats``: the splats at ``t`` seconds, from the inner motion's own
+        ``sample`` (a field is evaluated, not interpolated) mapped by :attr:`sim`; AttributeError
+        when the inner motion has no ``sample``."""
+        self._inner_attribute("sample")
+        return self._sample
+
+    def _sample(self, t: float, canonical: Splats) -> Splats:
+        inner_canonical = self.inner_canonical(canonical)
+        moved = self.inner.sample(t, inner_canonical)
+        sim = self.sim
+
+        def mapped(name: str, forward: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+            value = getattr(moved, name)
+            return getattr(canonical, name) if value is getattr(inner_canonical, name) else forward(value)
+
+        return canonical.replace(
+            means=mapped("means", lambda m: _apply_points(m, sim.scale * sim.rotation, sim.translation)),
+            quats=mapped("quats", lambda q: transform_quats(q, sim.rotation)),
+            scales=mapped("scales", lambda s: _scaled(s, sim.scale)),
+            opacities=mapped("opacities", lambda a: a),
+        )
+
+    def inner_canonical(self, canonical: Splats) -> Splats:
+        """The asset's canonical splats as the inner motion must see them, in its own frame.
+
+        Args:
+            canonical: the asset's N canonical splats (this asset's frame).
+
+        Returns:
+            N splats: the pinned ones when ``canonical`` is, bit for bit, what they became;
+            otherwise ``canonical`` mapped back by the exact inverse of :attr:`sim` (quaternions by
+            the conjugate of ``q_M``, so their sign is the one the inner motion was made for).
+            SH and extras are passed unchanged: a motion moves splats and never reads their colour.
+        """
+        if self.pin is not None and self.pin.outer.matches(canonical):
+            return self.pin.inner.applied_to(canonical)
+        inv = self.sim.inverse()
+        return canonical.replace(
+            means=_apply_points(canonical.means, inv.scale * inv.rotation, inv.translation),
+            quats=_apply_quat_left(canonical.quats, _quat_left_matrix(self.sim.rotation).T),
+            scales=_scaled(canonical.scales, inv.scale),
+        )
+
     def to_baked(self, canonical: Splats, times: np.ndarray | None = None) -> BakedMotion:
-        """Bake the inner motion in its own frame, then map the frames by :attr:`sim`."""
-        inner_canonical = transform_splats(canonical, self.sim.inverse())
-        return transform_baked(self.inner.to_baked(inner_canonical, times), self.sim)
+        """Bake the inner motion in its own frame, then map the frames by :attr:`sim`.
+
+        Args:
+            canonical: the asset's N canonical splats.
+            times: ``[T]`` seconds, or None for the inner motion's own frames.
+
+        Returns:
+            ``[T, N, …]`` frames in this asset's frame.
+        """
+        return transform_baked(self.inner.to_baked(self.inner_canonical(canonical), times), self.sim)
 
     def validate(self, n: int) -> list:
         """The inner motion's own checks, if it has any."""
         check = getattr(self.inner, "validate", None)
         return [] if check is None else list(check(n))
 
+    def cache_problems(self, canonical: Splats, atol: float = 1e-4) -> list:
+        """The inner motion's check of its baked cache (see ``FieldMotion.cache_problems``), made on
+        the canonical splats it sees; empty when it has no such check."""
+        check = getattr(self.inner, "cache_problems", None)
+        return [] if check is None else list(check(self.inner_canonical(canonical), atol))
+
 
 def transform_motion(motion: Motion | None, sim: Similarity) -> Motion | None:
-    """The motion mapped by ``sim``: baked frames directly, other motions wrapped (never baked)."""
+    """The motion mapped by ``sim``: baked frames directly, other motions wrapped (never baked).
+
+    A wrapper made here holds no pin; :func:`convert_frame` and :func:`transform_asset`, which map
+    the canonical splats too, are what keep the wrapper's invariant (see :class:`TransformedMotion`).
+    """
     if motion is None:
         return None
     if isinstance(motion, BakedMotion):
@@ -249,6 +428,37 @@ def transform_motion(motion: Motion | None, sim: Similarity) -> Motion | None:
         composed = Similarity.from_matrix(sim.matrix() @ motion.sim.matrix())
         return motion.inner if composed.is_identity else TransformedMotion(motion.inner, composed)
     return TransformedMotion(motion, sim)
+
+
+def _transform_parts(splats: Splats, motion: Motion | None, sim: Similarity) -> tuple[Splats, Motion | None]:
+    """The canonical splats and the motion of an asset, both mapped by ``sim``.
+
+    When the motion is (or becomes) wrapped, the canonical quaternions are given the sign the new
+    wrapper's invariant needs (``q_new ⊗ q_old⁻¹`` can be −q_step), and the new wrapper is pinned
+    to the exact splats the inner motion was made for; when the wrapper unwraps, the canonical
+    splats become those exact splats again.
+    """
+    out = transform_splats(splats, sim)
+    new_motion = transform_motion(motion, sim)
+    if motion is None or isinstance(motion, BakedMotion):
+        return out, new_motion
+    wrapped = isinstance(motion, TransformedMotion)
+    inner = motion.inner if wrapped else motion
+    rewrapped = isinstance(new_motion, TransformedMotion) and new_motion.inner is inner
+    old_left = _quat_left_matrix(motion.sim.rotation) if wrapped else np.eye(4)
+    new_left = _quat_left_matrix(new_motion.sim.rotation) if rewrapped else np.eye(4)
+    # new_left · old_leftᵀ is ± the step's own quaternion matrix; − means the step's sign is wrong
+    if float(np.sum((new_left @ old_left.T) * _quat_left_matrix(sim.rotation))) < 0:
+        out = out.replace(quats=-out.quats)
+    if not wrapped:
+        pinned: _Pose | None = _Pose.of(splats)
+    else:
+        pinned = motion.pin.inner if motion.pin is not None and motion.pin.outer.matches(splats) else None
+    if pinned is None:
+        return out, new_motion
+    if rewrapped:
+        return out, TransformedMotion(new_motion.inner, new_motion.sim, _Pin(pinned, _Pose.of(out)))
+    return pinned.applied_to(out), new_motion  # back in the inner motion's frame: its own splats
 
 
 def transform_asset(asset: SplatAsset, matrix: np.ndarray) -> SplatAsset:
@@ -266,10 +476,8 @@ def transform_asset(asset: SplatAsset, matrix: np.ndarray) -> SplatAsset:
         ValueError: ``matrix`` is not a similarity.
     """
     sim = Similarity.from_matrix(matrix)
-    return asset.replace(
-        splats=transform_splats(asset.splats, sim),
-        motion=transform_motion(asset.motion, sim),
-    )
+    splats, motion = _transform_parts(asset.splats, asset.motion, sim)
+    return asset.replace(splats=splats, motion=motion)
 
 
 def convert_frame(asset: SplatAsset, target: CoordinateFrame | str) -> SplatAsset:
@@ -278,6 +486,7 @@ def convert_frame(asset: SplatAsset, target: CoordinateFrame | str) -> SplatAsse
     Positions, quaternions and SH coefficients (every degree) of the canonical splats and of every
     baked frame are rotated, or mirrored when the two frames differ in handedness; the result's
     ``metadata.frame`` is ``target``. Converting to the asset's own frame returns an equal copy.
+    A non-baked motion (a motion field) is wrapped in a :class:`TransformedMotion`, never altered.
 
     Args:
         asset: the asset, whose ``metadata.frame`` says what its axes mean.
@@ -289,9 +498,5 @@ def convert_frame(asset: SplatAsset, target: CoordinateFrame | str) -> SplatAsse
     if source.code == target.code:
         return asset.replace(metadata=md)
     m = source.matrix_to(target)
-    sim = Similarity(rotation=m)
-    return asset.replace(
-        splats=transform_splats(asset.splats, sim),
-        motion=transform_motion(asset.motion, sim),
-        metadata=md,
-    )
+    splats, motion = _transform_parts(asset.splats, asset.motion, Similarity(rotation=m))
+    return asset.replace(splats=splats, motion=motion, metadata=md)

@@ -23,7 +23,7 @@ from ...frame import GLTF, CoordinateFrame
 from ...motion import BakedMotion
 from ...quaternions import quat_to_matrix
 from ...splats import Splats
-from ...transforms import Similarity, TransformedMotion, convert_frame, transform_asset, transform_baked
+from ...transforms import Similarity, TransformedMotion, convert_frame, transform_asset, untransform_baked
 from .accessors import AccessorReader
 from .animation import flipbook_keyframes, morph_motion, weights_keyframes
 from .container import read_document
@@ -167,7 +167,7 @@ def _field_motion(reader: AccessorReader, spec: dict[str, Any], baked: BakedMoti
     matrix = np.asarray(spec.get("matrix", np.eye(4).reshape(-1)), dtype=np.float64).reshape(4, 4)
     sim = Similarity.from_matrix(matrix)
     if baked is not None and not sim.is_identity:
-        baked = transform_baked(baked, sim.inverse())  # the cache lives in the field's own frame
+        baked = untransform_baked(baked, sim)  # the cache lives in the field's own frame (signs kept)
     motion = FieldMotion(MotionField(config, arrays, source=str(reader.path)), baked)
     return motion if sim.is_identity else TransformedMotion(motion, sim)
 

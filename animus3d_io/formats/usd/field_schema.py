@@ -140,10 +140,10 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
     field = field_module.MotionField(config, arrays, source=source)
     transform_attr = prim.GetAttribute(FIELD_TRANSFORM)
     if transform_attr and transform_attr.HasAuthoredValue():
-        from ...transforms import Similarity, TransformedMotion, transform_baked
+        from ...transforms import Similarity, TransformedMotion, untransform_baked
 
         matrix = np.array(transform_attr.Get(), dtype=np.float64).T
         sim = Similarity.from_matrix(matrix)
-        inner_baked = None if baked is None else transform_baked(baked, sim.inverse())
+        inner_baked = None if baked is None else untransform_baked(baked, sim)  # quaternion signs kept
         return TransformedMotion(field_module.FieldMotion(field, inner_baked), sim)
     return field_module.FieldMotion(field, baked)

@@ -142,3 +142,49 @@ def test_bake_rebakes_a_field_stored_through_a_frame_change(tmp_path, capsys):
     expected = bake_field(field, asset.splats, np.arange(25) / 24.0)
     m = asset.metadata.frame.matrix_to("RUB")
     np.testing.assert_allclose(baked.offsets, expected.offsets @ m.T, atol=1e-5)
+
+
+def _foreign(kind: str, tmp_path):
+    from tests.test_ply_malformed import playcanvas_compressed, sog_folder
+
+    if kind == "compressed ply":
+        path = tmp_path / "guitar.compressed.ply"
+        path.write_bytes(playcanvas_compressed(n=5))
+        return path, path, (r"PlayCanvas compressed PLY: not supported yet \(.*\); convert it to a 3DGS PLY first "
+                            r"with `splat-transform guitar\.compressed\.ply guitar\.ply`")
+    folder = sog_folder(tmp_path)
+    message = r"SOG \(PlayCanvas\) meta\.json: not supported yet \(version 2, 4 splats, .*`splat-transform meta\.json"
+    return (folder / "meta.json" if kind == "sog meta.json" else folder), folder / "meta.json", message
+
+
+@pytest.mark.parametrize("kind", ["compressed ply", "sog meta.json", "sog folder"])
+def test_info_and_validate_name_formats_we_do_not_read(kind, tmp_path, capsys):
+    import re
+
+    path, culprit, message = _foreign(kind, tmp_path)
+    assert main(["--quiet", "info", str(path)]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1, captured  # one line, no traceback
+    assert captured.err.startswith(f"animus3d info: error: {culprit}: "), captured.err
+    assert re.search(message, captured.err), captured.err
+    assert main(["--quiet", "validate", str(path)]) == 1
+    lines = capsys.readouterr().out.splitlines()
+    where = "ply.header" if kind == "compressed ply" else "meta.json"
+    assert len(lines) == 2 and lines[0].startswith(f"{path}: error: {where}: ") and re.search(message, lines[0]), lines
+    assert lines[1] == f"{path}: INVALID (1 error(s), 0 warning(s))"
+    res = _run("--quiet", "info", str(path))  # as a user runs it
+    assert res.returncode == 1 and "Traceback" not in res.stderr and res.stderr.count("\n") == 1, res.stderr
+
+
+def test_validate_lists_infinite_opacity_logits_as_a_warning(tmp_path, capsys):
+    from tests.test_ply_other_tools import hand_written
+
+    path = tmp_path / "g.ply"
+    hand_written(path)
+    with pytest.warns(UserWarning, match="infinite opacity logits"):
+        assert main(["--quiet", "validate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert f"{path}: warning: vertex.opacity[1]: value inf: infinite opacity logits: +inf in 3 rows" in out
+    assert f"{path}: valid (0 error(s), 1 warning(s))" in out
+    with pytest.warns(UserWarning, match="infinite opacity logits"):
+        assert main(["--quiet", "validate", "--warnings-as-errors", str(path)]) == 1

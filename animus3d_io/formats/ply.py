@@ -65,14 +65,21 @@ __all__ = [
 def read_splats(path: str | Path) -> tuple[Splats, PlyHeader]:
     """The splats of a 3DGS PLY and its header.
 
+    ``opacity`` logits of ``+inf`` and ``-inf`` (splat-transform writes ``+inf`` when an opacity
+    rounds to 1) are read as opacity 1 and 0, with one ``UserWarning`` per file that names the
+    file, the property, the rows of each sign and the first of them. Every other non-finite raw
+    value (a NaN opacity, an infinite position, scale, rotation or SH coefficient) is an error.
+    The PLY sequence reader reads every frame through this function, so it behaves the same.
+
     Raises:
         FormatError: located: file, element ``vertex``, row, property and value.
     """
     path = Path(path)
     header, layout = checked_layout(path)
-    splats = decode(path, header, layout, collect=False).splats()
-    for note in unread_notes(header, path):
-        warnings.warn(str(note), stacklevel=3)
+    decoder = decode(path, header, layout, collect=False)
+    splats = decoder.splats()
+    for note in decoder.notes() + unread_notes(header, path):
+        warnings.warn(str(note), UserWarning, stacklevel=3)
     filler = [n for n in header.tags().get("filler", "").split() if n in NORMALS and n in splats.extras]
     filler = [n for n in filler if not np.any(splats.extras[n])]  # the zeros our writer put there: not data
     if filler:
@@ -210,6 +217,16 @@ def write_splats(splats: Splats, path: str | Path, metadata: Metadata | None = N
         path: the output file.
         metadata: recorded in ``comment animus3d …`` lines (frame, colour space, units, name).
         ascii: write ``format ascii 1.0`` instead of binary little-endian.
+
+    Every ``opacity`` and ``scale`` written is finite, also for the endpoints that have no finite
+    raw value (:func:`animus3d_io.activations.logit` and ``log_scale``): α = 1 is written as
+    ``logit(1 − 2⁻²⁴)`` = 16.635532 (the nearest float32 below 1, so ε = 2⁻²⁴ ≈ 6·10⁻⁸), which
+    reads back as 0.99999994 here and as exactly 1.0 in a float32 ``1 / (1 + exp(−x))``; α = 0 is
+    written as ``logit(2⁻¹²⁶)`` = −87.33655 (the smallest normal float32), which reads back as
+    1.18·10⁻³⁸; σ = 0 is written as ``log(2⁻¹²⁶)``. So an asset read from a file with ``±inf``
+    opacity logits is saved with finite ones, and a second round trip changes nothing (both read-back
+    values map to the same logits again). This is documented, not silent: the change is one float32
+    ulp of α, within the α round-trip tolerance of ``docs/formats/ply.md``.
     """
     metadata = metadata or Metadata()
     fields, columns, filler = _columns(splats)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from .foreign import playcanvas_compressed_error
 
 ELEMENT = "vertex"
 """The element that holds the splats, one row each."""
@@ -257,7 +258,14 @@ def f_rest_names(k_minus_1: int) -> list[str]:
 
 
 def layout_errors(header: PlyHeader, path: Path) -> tuple[SplatLayout | None, list[FormatError]]:
-    """Check the vertex element against the 3DGS layout; returns the layout and every error."""
+    """Check the vertex element against the 3DGS layout; returns the layout and every error.
+
+    A PlayCanvas compressed PLY is named as such (:mod:`animus3d_io.formats.foreign`) instead of
+    being reported as a 3DGS PLY with missing properties.
+    """
+    compressed = playcanvas_compressed_error(header, path)
+    if compressed is not None:
+        return None, [compressed]
     vertex = header.element(ELEMENT)
     if vertex is None:
         names = ", ".join(repr(e.name) for e in header.elements) or "none"

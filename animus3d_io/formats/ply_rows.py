@@ -47,6 +47,8 @@ class Decoder:
         self.mean_cols = np.array([col[c] for c in ("x", "y", "z")])
         self.sh_cols = np.array([col[c] for c in layout.sh_columns])
         self.op_col = col["opacity"]
+        self.op_core = layout.core.index("opacity")
+        self.inf_opacity: dict[str, list[Any]] = {}  # "+inf" / "-inf" → [rows, first row]
         self.scale_cols = np.array([col[f"scale_{i}"] for i in range(3)])
         self.rot_cols = np.array([col[f"rot_{i}"] for i in range(4)])
         self.extra_cols = {name: col[name] for name in layout.extras} if self.uniform else {}
@@ -158,6 +160,15 @@ class Decoder:
 
     def _nonfinite(self, block: np.ndarray, start: int) -> None:
         bad = ~np.isfinite(block[:, self.core_cols])
+        raw_op = block[:, self.op_col]
+        inf = np.isinf(raw_op)
+        if inf.any():  # ±inf logits are the limits α = 1 and α = 0 (splat-transform writes +inf): noted, kept
+            bad[:, self.op_core] &= ~inf
+            for sign, side in (("+inf", raw_op > 0), ("-inf", raw_op < 0)):
+                rows = np.flatnonzero(inf & side)
+                if len(rows):
+                    entry = self.inf_opacity.setdefault(sign, [0, start + int(rows[0])])
+                    entry[0] += len(rows)
         for j in np.flatnonzero(bad.any(axis=0)):
             rows = np.flatnonzero(bad[:, j])
             value = float(block[rows[0], self.core_cols[j]])
@@ -182,10 +193,35 @@ class Decoder:
         """The decoded splats (call after every row was fed)."""
         return Splats(self.means, self.quats, self.scales, self.opacities, self.sh, self.extras)
 
+    def notes(self) -> list[FormatError]:
+        """What the read accepted but should be told: infinite ``opacity`` logits, as one note for the file.
+
+        ``opacity = +inf`` is read as α = 1 and ``-inf`` as α = 0, the limits of the sigmoid (and what
+        the float64 sigmoid gives): splat-transform writes ``logit(1) = +inf`` when an opacity rounds
+        to 1. NaN stays an error. The note names the file, the property, the rows of each sign and the
+        first of them.
+        """
+        if not self.inf_opacity:
+            return []
+        first = min(row for _, row in self.inf_opacity.values())
+        parts = []
+        for sign, alpha in (("+inf", 1), ("-inf", 0)):
+            rows, row = self.inf_opacity.get(sign, (0, None))
+            where = f" (first row {row})" if rows else ""
+            parts.append(f"{sign} in {rows} row{'' if rows == 1 else 's'}{where}, read as opacity {alpha}")
+        value = float("inf") if self.inf_opacity.get("+inf", (0, -1))[1] == first else float("-inf")
+        message = (f"infinite opacity logits: {'; '.join(parts)} (splat-transform writes logit(1) = +inf when "
+                   "an opacity rounds to 1; our writer writes finite logits)")
+        return [FormatError(message, path=self.path, element=ELEMENT, index=first, attribute="opacity", value=value)]
+
     def problems(self) -> list[Problem]:
-        """The collected findings as :class:`Problem` (``collect=True`` only)."""
-        return [Problem(f"{ELEMENT}.{name}", row, value, message, count=count)
-                for (_, name), (row, value, message, count) in self.findings.items()]
+        """The collected findings as :class:`Problem` (``collect=True`` only), then :meth:`notes` as warnings."""
+        out = [Problem(f"{ELEMENT}.{name}", row, value, message, count=count)
+               for (_, name), (row, value, message, count) in self.findings.items()]
+        rows = sum(rows for rows, _ in self.inf_opacity.values())
+        out += [Problem(f"{ELEMENT}.{n.attribute}", n.index, n.value, n.reason, count=rows, severity="warning")
+                for n in self.notes()]
+        return out
 
 
 def decode(path: Path, header: PlyHeader, layout: SplatLayout, collect: bool) -> Decoder:

@@ -33,11 +33,14 @@ from ..motion import BakedMotion
 from ..progress import progress
 from ..splats import Splats
 from . import ply
+from .foreign import sog_meta_error
 
 MANIFEST = "sequence.json"
 CANONICAL = "canonical.ply"
 FORMAT_ID = "animus3d-ply-sequence"
 SCHEMA_NAME = "sequence_manifest.schema.json"
+SOG_META = "meta.json"
+"""The metadata file of a PlayCanvas SOG folder, recognised (and refused) when a folder has no manifest."""
 _FRAME_FILE = re.compile(r"^frame_.*\.ply$")
 
 
@@ -91,6 +94,14 @@ def _locate(path: Path) -> tuple[Path, Path]:
     """``(folder, manifest)`` for a folder or a manifest path."""
     if path.is_dir():
         manifest = path / MANIFEST
+        sog = path / SOG_META
+        if not manifest.exists() and sog.is_file():
+            try:
+                error = sog_meta_error(json.loads(sog.read_text(encoding="utf-8")), sog)
+            except (OSError, ValueError):  # not JSON (ValueError covers UnicodeDecodeError): not SOG either
+                error = None
+            if error is not None:
+                raise error
         if not manifest.exists():
             plys = len(list(path.glob("*.ply")))
             raise FormatError(
@@ -102,14 +113,19 @@ def _locate(path: Path) -> tuple[Path, Path]:
 
 
 def _load_json(manifest: Path) -> Any:
+    """The parsed manifest; a PlayCanvas SOG ``meta.json`` is refused here, before the schema check."""
     try:
         with open(manifest, encoding="utf-8") as fh:
-            return json.load(fh)
+            data = json.load(fh)
     except json.JSONDecodeError as exc:
         raise FormatError(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
                           path=manifest) from None
     except UnicodeDecodeError as exc:
         raise FormatError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path=manifest) from None
+    sog = sog_meta_error(data, manifest)
+    if sog is not None:
+        raise sog
+    return data
 
 
 def _check_files(folder: Path, manifest: Path, data: dict[str, Any]) -> None:
@@ -216,14 +232,17 @@ def validate_file(path: str | Path) -> list[Problem]:
         data = _load_json(manifest)
         check_manifest(data, manifest)
         _check_files(folder, manifest, data)
-    except FormatError as exc:
-        return [Problem("sequence.json", exc.index, exc.value, exc.reason)]
+    except FormatError as exc:  # named after the JSON file at fault (a manifest, or a SOG meta.json)
+        where = Path(exc.path).name if exc.path and Path(exc.path).suffix.lower() == ".json" else MANIFEST
+        return [Problem(where, exc.index, exc.value, exc.reason)]
     names = ([data["canonical"]] if data.get("canonical") else []) + [e["file"] for e in data["frames"]]
     out = []
     for name in names:
         out += [replace(p, attribute=f"{name}:{p.attribute}") for p in ply.validate_file(folder / name)]
     try:
-        read(folder)
+        with warnings.catch_warnings():  # what read() warns about is listed above, per file, as warnings
+            warnings.simplefilter("ignore")
+            read(folder)
     except FormatError as exc:  # counts or colours that differ between frames
         if not any(p.severity == "error" for p in out):
             out.append(Problem(Path(exc.path or "").name or "sequence", exc.index, exc.value, exc.reason))

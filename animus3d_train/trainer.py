@@ -23,14 +23,18 @@ from animus3d_io.asset import SplatAsset
 from animus3d_io.field import bounds_for
 
 from . import checkpoint as ckpt
-from .cameras import NormalizeTransform, evaluation_orbit, normalize_to_unit_box, sample_orbit
+from .cameras import evaluation_orbit, normalize_to_unit_box, sample_orbit
 from .config import RunConfig
 from .guidance import compute_guidance, timestep_at
 from .media import tile_views, write_gif
 from .motion_field import TorchMotionField
 from .priors import PriorCondition, VideoPrior
+from .priors.factory import build_prior
 from .regularizers import ARAPRegularizer, tv_3d
 from .render import Cameras, SplatTensors, render
+
+ADAPTER_FILE = "static_adapter.safetensors"
+"""Where stage 1 saves the static adapter, inside the run folder."""
 
 FIELD_MARGIN = 0.25
 """Margin of the field's bounds around the normalised canonical means (a fraction of the extent)."""
@@ -93,51 +97,6 @@ def choose_backend(name: str, device: torch.device) -> str:
     return "torch"
 
 
-def build_prior(
-    config: RunConfig,
-    render_video: Callable[[SplatTensors, Cameras], torch.Tensor],
-    canonical: SplatTensors,
-    times: torch.Tensor,
-    transform: NormalizeTransform,
-) -> VideoPrior:
-    """The prior the config names (``reference`` or ``modelscope``).
-
-    Raises:
-        ValueError: unknown prior or options.
-        NotImplementedError: ``modelscope`` before its module exists.
-    """
-    if config.prior == "reference":
-        from .priors.motions import MOTIONS, motion_by_name, motion_offsets
-        from .priors.reference import ReferencePrior
-
-        opts = dict(config.prior_options)
-        motion_name = str(opts.pop("motion", "sway"))
-        amplitude = opts.pop("amplitude", None)
-        known = {"sigma", "text_leak", "appearance_bias"}
-        if set(opts) - known:
-            raise ValueError(
-                f"reference prior: unknown options {sorted(set(opts) - known)}; "
-                f"known: motion ({', '.join(MOTIONS)}), amplitude, {', '.join(sorted(known))}"
-            )
-        base = motion_by_name(motion_name)
-        motion = base if amplitude is None else (lambda m, u, up: base(m, u, up, amplitude=float(amplitude)))
-        t0, t1 = float(times[0]), float(times[-1])
-        phases = (times.to(torch.float64) - t0) / max(t1 - t0, 1e-12)
-        up = torch.tensor(transform.up, dtype=torch.float32, device=canonical.device)
-        offsets = motion_offsets(motion, canonical.means[0], phases, up)
-        return ReferencePrior(render_video, canonical, offsets, **{k: float(v) for k, v in opts.items()})
-    if config.prior == "modelscope":
-        try:
-            from .priors import modelscope  # type: ignore[attr-defined]
-        except ImportError:
-            raise NotImplementedError(
-                "the ModelScope prior arrives in a later issue; use --prior reference "
-                "(an exact Gaussian denoiser for testing, NOT a video model)"
-            ) from None
-        return modelscope.build(config)  # pragma: no cover - later issue
-    raise ValueError(f"prior {config.prior!r}: must be 'reference' or 'modelscope'")
-
-
 class Trainer:
     """One run on one canonical asset.
 
@@ -148,6 +107,9 @@ class Trainer:
         quiet: no progress bar.
         refine: the stage-3 hook, ``refine(trainer)``, called after stage 2 (motion refinement
             arrives in a later issue; None skips stage 3).
+        prior: an already built video prior to use instead of building the one the config names
+            (benchmarks build a full-size random-weight model in memory); the config still
+            records ``config.prior``.
     """
 
     def __init__(
@@ -157,6 +119,7 @@ class Trainer:
         run_dir: Path,
         quiet: bool = False,
         refine: Callable[[Trainer], None] | None = None,
+        prior: VideoPrior | None = None,
     ) -> None:
         self.config = config
         self.source = asset
@@ -199,7 +162,11 @@ class Trainer:
         )
         rc = config.regularizers
         self.arap = ARAPRegularizer(self.canonical.means[0], rc.arap_neighbours, rc.arap_subset)
-        self.prior = build_prior(config, self.render_video, self.canonical, self.times, self.transform)
+        self.prior = (
+            prior
+            if prior is not None
+            else build_prior(config, self.render_video, self.canonical, self.times, self.transform.up)
+        )
         self.generator = torch.Generator().manual_seed(tc.seed)
         self.step = 0
         self.stage1_done = False
@@ -242,9 +209,15 @@ class Trainer:
 
     # ------------------------------------------------------------------ stages
     def stage1(self) -> list[float]:
-        """Fit the static adapter when the prior has one and the static branch uses it."""
+        """Fit the static adapter when the prior has one, the static branch uses it and it is not
+        fitted yet (a resumed run, or ``--adapter``); then save it beside the run and checkpoint.
+
+        The adapter goes to ``run_dir/static_adapter.safetensors`` (safetensors + JSON metadata),
+        which a later run reuses with the prior option ``adapter`` (``animate --adapter``).
+        """
         tc, gc = self.config.train, self.config.guidance
-        if self.stage1_done or not self.prior.has_static_adapter or gc.static_branch != "lora" or tc.adapter_iters == 0:
+        needed = self.prior.has_static_adapter and gc.static_branch == "lora" and tc.adapter_iters > 0
+        if self.stage1_done or not needed or self.prior.static_adapter_ready:
             self.stage1_done = True
             return []
         cond = PriorCondition(gc.resolved_static_prompt, 1.0, "static", "lora")
@@ -258,13 +231,43 @@ class Trainer:
             cams = sample_orbit(self.camera, generator).to(self.device)
             return self.static_video(cams), cams
 
+        bar = self._bar(tc.adapter_iters, 0, "stage 1: static adapter")
+
         def log(step: int, terms: dict[str, float]) -> None:
             if step % tc.log_every == 0 or step == tc.adapter_iters - 1:
                 self._log({"stage": 1, "step": step, **terms})
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({"loss_diff": f"{terms.get('loss_diff', float('nan')):.4g}"})
 
-        losses = self.prior.fit_static_adapter(sample, cond, tc.adapter_iters, lr, self.generator, log)
+        try:
+            losses = self.prior.fit_static_adapter(sample, cond, tc.adapter_iters, lr, self.generator, log)
+        finally:
+            if bar is not None:
+                bar.close()
         self.stage1_done = True
+        self.save_adapter()
+        self.save_checkpoint()  # a resumed run never fits the adapter again
         return losses
+
+    def save_adapter(self) -> Path:
+        """Write the fitted static adapter to ``run_dir/static_adapter.safetensors``."""
+        from .priors.lora import save_adapter_file
+
+        meta = {
+            **self.prior.adapter_metadata(),
+            "static_prompt": self.config.guidance.resolved_static_prompt,
+            "steps": self.config.train.adapter_iters,
+            "prior": self.config.prior,
+        }
+        return save_adapter_file(self.run_dir / ADAPTER_FILE, self.prior.adapter_state(), meta)
+
+    def _bar(self, total: int, initial: int, desc: str) -> Any:
+        if self.quiet or total <= initial:
+            return None
+        from tqdm import tqdm
+
+        return tqdm(total=total, initial=initial, desc=desc, leave=False, dynamic_ncols=True)
 
     def train_step(self) -> dict[str, Any]:
         """One stage-2 step; returns its log record."""
@@ -306,13 +309,7 @@ class Trainer:
         """Stage 2 until ``train.iters`` steps (or ``stop_after`` in all), checkpointing and previewing."""
         tc = self.config.train
         end = tc.iters if stop_after is None else min(tc.iters, int(stop_after))
-        bar = None
-        if not self.quiet and end > self.step:
-            from tqdm import tqdm
-
-            bar = tqdm(
-                total=end, initial=self.step, desc="stage 2: motion score distillation", leave=False, dynamic_ncols=True
-            )
+        bar = self._bar(end, self.step, "stage 2: motion score distillation")
         while self.step < end:
             record = self.train_step()
             if record["step"] % tc.log_every == 0 or self.step == end:

@@ -12,6 +12,11 @@ from hypothesis import settings
 
 from tests.strategies import random_asset
 
+# Tests never touch the network: every Hugging Face lookup is answered from local files only.
+os.environ["HF_HUB_OFFLINE"] = "1"
+os.environ.setdefault("TRANSFORMERS_VERBOSITY", "error")
+os.environ.setdefault("DIFFUSERS_VERBOSITY", "error")
+
 # CI explores the same examples every run (a failure there is reproducible); locally they vary.
 settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True)
 settings.register_profile("dev", deadline=None)

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
+import sys
 from pathlib import Path
 
 import animus3d_io
 
 from ..config import RunConfig
+from ..priors.config import DTYPES, MODELSCOPE_HUB_ID, prior_config
 from ..priors.motions import MOTIONS
 from ..priors.reference import REFERENCE_NOTICE
 
@@ -26,15 +27,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--also", type=Path, action="append", default=[], help="another output (repeatable)")
     parser.add_argument(
         "--prior",
-        choices=("reference", "modelscope"),
-        default="reference",
-        help="reference: an exact Gaussian denoiser for testing, NOT a video model; "
-        "modelscope: the text-to-video model (later issue)",
+        choices=("modelscope", "reference"),
+        default=None,
+        help="modelscope: ModelScope text-to-video, the paper's model (needs its weights, see --weights); "
+        "reference: an exact Gaussian denoiser for testing, NOT a video model (default reference; "
+        "when resuming, the run's own)",
+    )
+    parser.add_argument(
+        "--weights",
+        default=None,
+        help=f"modelscope: a folder in the diffusers layout of {MODELSCOPE_HUB_ID} (loads offline), "
+        "or a hub id (needs network or a hub cache); default the hub id",
+    )
+    parser.add_argument("--weights-variant", default=None, help="modelscope: weights variant, e.g. fp16")
+    parser.add_argument(
+        "--dtype", choices=DTYPES, default=None, help="modelscope: auto (bf16 on CUDA, fp32 on CPU), bf16, fp16, fp32"
+    )
+    parser.add_argument(
+        "--adapter",
+        type=Path,
+        default=None,
+        help="modelscope: reuse a static adapter (<run>/static_adapter.safetensors of an earlier run); "
+        "skips stage 1",
     )
     parser.add_argument(
         "--motion",
         choices=sorted(MOTIONS),
-        default="sway",
+        default=None,
         help="the reference prior's ground-truth motion (default sway)",
     )
     parser.add_argument("--iters", type=int, default=None, help="stage-2 iterations (default 5000, the paper's)")
@@ -91,37 +110,57 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
             if v is not None
         }
     )
-    options = dict(cfg.prior_options)
-    if args.prior == "reference" and (args.resume is None or "motion" not in options):
-        options["motion"] = args.motion
+    started = args.config is not None or args.resume is not None
+    prior = args.prior or (cfg.prior if started else "reference")
+    options = dict(cfg.prior_options) if prior == cfg.prior and started else {}
+    if prior == "reference" and (args.motion is not None or "motion" not in options):
+        options["motion"] = args.motion or "sway"
+    if prior == "modelscope":
+        for key, value in (
+            ("weights", args.weights),
+            ("variant", args.weights_variant),
+            ("dtype", args.dtype),
+            ("adapter", args.adapter),
+        ):
+            if value is not None:
+                options[key] = str(value)
+    elif any(v is not None for v in (args.weights, args.weights_variant, args.dtype, args.adapter)):
+        raise ValueError("--weights, --weights-variant, --dtype and --adapter belong to --prior modelscope")
+    prior_config(prior, options)  # refuse unknown or badly typed options before anything loads
     return cfg.replace(
         train=dataclasses.replace(cfg.train, **train),
         guidance=dataclasses.replace(cfg.guidance, **guide),
-        prior=args.prior,
-        prior_options=options if args.prior == "reference" else {},
+        prior=prior,
+        prior_options=options,
     )
 
 
 def run(args: argparse.Namespace) -> int:
     """Train, export and report; non-zero when any output failed."""
+    from ..priors.weights import PriorWeightsError
     from ..trainer import Trainer, save_outputs
 
-    if args.prior == "modelscope" and importlib.util.find_spec("animus3d_train.priors.modelscope") is None:
-        print(
-            "animus3d animate: error: the ModelScope prior arrives in a later issue; "
-            f"use --prior reference ({REFERENCE_NOTICE})"
-        )
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        print(f"animus3d animate: error: {exc}", file=sys.stderr)
         return 2
-    config = config_from_args(args)
-    if args.prior == "reference":
+    if config.prior == "reference":
         print(
             f"animus3d animate: {REFERENCE_NOTICE}; it animates with the known '{config.prior_options['motion']}' "
             "motion, whatever the prompt says"
         )
+    else:
+        weights = prior_config(config.prior, config.prior_options).weights
+        print(f"animus3d animate: prior ModelScope text-to-video, weights {weights}; prompt {config.guidance.prompt!r}")
     asset = animus3d_io.load(args.input)
     outputs = [args.output, *args.also]
     run_dir = args.run_dir or args.output.with_name(args.output.name + ".run")
-    trainer = Trainer(config, asset, run_dir, quiet=getattr(args, "quiet", False))
+    try:
+        trainer = Trainer(config, asset, run_dir, quiet=getattr(args, "quiet", False))
+    except (PriorWeightsError, FileNotFoundError, ValueError) as exc:  # weights, adapter or options
+        print(f"animus3d animate: error: {exc}", file=sys.stderr)
+        return 2
     result = trainer.run(resume=args.resume)
     written, failures = save_outputs(result.asset, outputs, config)
     print(

@@ -11,7 +11,7 @@ import torch
 from ..config import GuidanceConfig
 from ..priors.base import VideoPrior
 from .common import GuidanceOutput, surrogate_loss, timestep_at, weight
-from .ddim_inversion import InversionResult, ddim_denoise, ddim_invert, predict_x0, timestep_grid
+from .ddim_inversion import InversionResult, ddim_denoise, ddim_invert, ddim_invert_many, predict_x0, timestep_grid
 from .msd import msd_guidance
 from .sds import sds_guidance
 
@@ -49,6 +49,7 @@ __all__ = [
     "compute_guidance",
     "ddim_denoise",
     "ddim_invert",
+    "ddim_invert_many",
     "msd_guidance",
     "predict_x0",
     "sds_guidance",

@@ -14,6 +14,7 @@ timestep of the schedule, exactly as the paper starts its iteration. diffusers'
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -82,21 +83,42 @@ def ddim_invert(prior: VideoPrior, latents: torch.Tensor, t: int, cond: PriorCon
     Returns:
         :class:`InversionResult` with x_t, the last ε and the implied noise.
     """
+    return ddim_invert_many(prior, [(latents, cond)], t, steps)[0]
+
+
+@torch.no_grad()
+def ddim_invert_many(
+    prior: VideoPrior, items: Sequence[tuple[torch.Tensor, PriorCondition]], t: int, steps: int
+) -> list[InversionResult]:
+    """:func:`ddim_invert` of several latents (each with its own condition) walked together.
+
+    Every grid step asks the prior for all the items' ε in one :meth:`VideoPrior.eps_many` call,
+    so a prior that batches (ModelScope) inverts both MSD branches with one UNet call per step.
+    Each result equals its own :func:`ddim_invert` up to floating-point rounding.
+
+    Args:
+        prior: the denoiser.
+        items: ``(latents [B, C, T, h, w], condition)`` pairs.
+        t: target timestep, 1 ≤ t < 1000.
+        steps: number of inversion steps n.
+    """
     acp = prior.alphas_cumprod
     if int(t) >= acp.shape[0]:
         raise ValueError(f"DDIM inversion: target timestep {t!r}: must be < {acp.shape[0]}")
     grid = timestep_grid(t, steps)
-    x0 = latents.detach()
-    x = x0
-    eps = torch.zeros_like(x0)
+    x0s = [latents.detach() for latents, _ in items]
+    xs = list(x0s)
+    epss = [torch.zeros_like(x) for x in x0s]
     for t_k, t_next in zip(grid[:-1], grid[1:]):
-        eps = prior.eps(x, _timesteps(t_k, x.shape[0], x.device), cond)
-        x0_hat = predict_x0(x, eps, acp, t_k)
-        sa, s1a = _coef(acp, t_next, x)
-        x = sa * x0_hat + s1a * eps
-    sa, s1a = _coef(acp, grid[-1], x)
-    noise = (x - sa * x0) / s1a
-    return InversionResult(latents=x, eps=eps, noise=noise, timesteps=grid)
+        requests = [(x, _timesteps(t_k, x.shape[0], x.device), cond) for x, (_, cond) in zip(xs, items)]
+        epss = prior.eps_many(requests)
+        sa, s1a = _coef(acp, t_next, xs[0])
+        xs = [sa * predict_x0(x, eps, acp, t_k) + s1a * eps for x, eps in zip(xs, epss)]
+    sa, s1a = _coef(acp, grid[-1], xs[0])
+    return [
+        InversionResult(latents=x, eps=eps, noise=(x - sa * x0) / s1a, timesteps=grid)
+        for x, eps, x0 in zip(xs, epss, x0s)
+    ]
 
 
 @torch.no_grad()

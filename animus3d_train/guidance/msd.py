@@ -38,7 +38,7 @@ import torch
 from ..config import GuidanceConfig
 from ..priors.base import PriorCondition, VideoPrior
 from .common import GuidanceOutput, add_noise, random_noise, surrogate_loss, timesteps_tensor, weight
-from .ddim_inversion import ddim_invert
+from .ddim_inversion import ddim_invert_many
 
 
 def conditions(config: GuidanceConfig, cameras: object = None) -> tuple[PriorCondition, PriorCondition]:
@@ -68,13 +68,16 @@ def noised_pair(
     acp = prior.alphas_cumprod
     if config.noise == "inversion":
         inv_cfg = config.inversion_cfg_scale
-        x_d = ddim_invert(
-            prior, latents_dynamic, t, dataclasses.replace(cond_dynamic, cfg_scale=inv_cfg), config.inversion_steps
-        ).latents
-        x_s = ddim_invert(
-            prior, latents_static, t, dataclasses.replace(cond_static, cfg_scale=inv_cfg), config.inversion_steps
-        ).latents
-        return x_d, x_s
+        inv_d, inv_s = ddim_invert_many(
+            prior,
+            [
+                (latents_dynamic, dataclasses.replace(cond_dynamic, cfg_scale=inv_cfg)),
+                (latents_static, dataclasses.replace(cond_static, cfg_scale=inv_cfg)),
+            ],
+            t,
+            config.inversion_steps,
+        )
+        return inv_d.latents, inv_s.latents
     noise = random_noise(latents_dynamic, generator)
     return add_noise(latents_dynamic.detach(), noise, acp, t), add_noise(latents_static.detach(), noise, acp, t)
 
@@ -111,8 +114,7 @@ def msd_guidance(
     with torch.no_grad():
         x_d, x_s = noised_pair(prior, config, latents_dynamic, latents_static, t, cond_d, cond_s, generator)
         tt = timesteps_tensor(t, x_d.shape[0], x_d.device)
-        eps_d = prior.eps(x_d, tt, cond_d)
-        eps_s = prior.eps(x_s, tt, cond_s)
+        eps_d, eps_s = prior.eps_many([(x_d, tt, cond_d), (x_s, tt, cond_s)])
         w = weight(config, prior.alphas_cumprod, t)
         grad = w * motion_direction(eps_d, eps_s)
     loss = surrogate_loss(latents_dynamic, grad)

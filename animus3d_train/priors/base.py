@@ -9,7 +9,7 @@ used by the tests and the demo. Guidance (``animus3d_train.guidance``) only ever
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -83,6 +83,9 @@ class VideoPrior(ABC):
 
     #: True when the prior has a static adapter that stage 1 fits (the LoRA of the paper).
     has_static_adapter: bool = False
+    #: True once the static adapter holds fitted weights (stage 1 ran, or a saved adapter was
+    #: loaded): the trainer then skips stage 1.
+    static_adapter_ready: bool = False
 
     def __init__(self) -> None:
         self._alphas_cumprod = ddim_alphas_cumprod()
@@ -121,6 +124,15 @@ class VideoPrior(ABC):
             ``[B, C, T, h, w]`` ε prediction, CFG applied.
         """
 
+    def eps_many(self, requests: Sequence[tuple[torch.Tensor, torch.Tensor, PriorCondition]]) -> list[torch.Tensor]:
+        """Several noise predictions ``(latents, t, cond)`` at once (both MSD branches, say).
+
+        The default makes one :meth:`eps` call per request; a prior that can batch them into
+        one model call (the ModelScope prior) overrides it. The results must equal the
+        one-by-one calls up to floating-point rounding.
+        """
+        return [self.eps(latents, t, cond) for latents, t, cond in requests]
+
     def fit_static_adapter(
         self,
         sample_static: StaticVideoSampler,
@@ -156,6 +168,10 @@ class VideoPrior(ABC):
         """Restore what :meth:`adapter_state` returned."""
         if state:
             raise ValueError(f"{type(self).__name__} has no static adapter, but the checkpoint holds {sorted(state)}")
+
+    def adapter_metadata(self) -> dict[str, Any]:
+        """JSON facts saved with the static adapter (what a reuse must agree on)."""
+        return {"prior": type(self).__name__}
 
     def describe(self) -> str:
         """One line saying what this prior is (printed by the CLI and written to logs)."""

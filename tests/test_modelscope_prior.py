@@ -199,6 +199,18 @@ def test_encode_is_the_scaled_vae_mean_and_differentiable(weights):
     torch.testing.assert_close(v2.grad, grad, atol=1e-4, rtol=1e-4)
 
 
+def test_a_static_video_is_encoded_once_and_expanded(weights):
+    prior = _prior(weights)
+    frame = torch.rand((2, 1, 32, 32, 3), generator=torch.Generator().manual_seed(4))
+    calls = []
+    prior.vae.encoder.register_forward_pre_hook(lambda m, a: calls.append(a[0].shape[0]))
+    expanded = prior.encode(frame.expand(-1, 5, -1, -1, -1))
+    assert calls == [2]  # one frame of each of the 2 videos, not 10 frames
+    full = prior.encode(frame.expand(-1, 5, -1, -1, -1).contiguous())
+    assert expanded.shape == full.shape == (2, 4, 5, 4, 4)
+    torch.testing.assert_close(expanded, full, atol=1e-6, rtol=0)
+
+
 def test_encode_refuses_sizes_the_vae_cannot_take(weights):
     prior = _prior(weights)
     with pytest.raises(ValueError, match=r"frame size 30×32: must be a multiple of 8"):

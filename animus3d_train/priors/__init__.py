@@ -1,5 +1,5 @@
-"""Video priors behind one interface: the exact Gaussian reference prior (tests, demo) and, in a
-later issue, ModelScope text-to-video."""
+"""Video priors behind one interface: ModelScope text-to-video (``modelscope``, the paper's model;
+imported on use, it needs diffusers and peft) and the exact Gaussian reference prior (tests, demo)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,10 @@
 """The video-prior interface that guidance talks to, and the DDIM noise schedule.
 
-Any denoiser of videos fits behind :class:`VideoPrior`: the ModelScope text-to-video UNet (a
-later issue) or the exact Gaussian :class:`~animus3d_train.priors.reference.ReferencePrior`
-used by the tests and the demo. Guidance (``animus3d_train.guidance``) only ever calls
-:meth:`VideoPrior.encode`, :meth:`VideoPrior.eps` and reads :attr:`VideoPrior.alphas_cumprod`.
+Any denoiser of videos fits behind :class:`VideoPrior`: the ModelScope text-to-video UNet
+(:mod:`~animus3d_train.priors.modelscope`) or the exact Gaussian
+:class:`~animus3d_train.priors.reference.ReferencePrior` used by the tests and the demo.
+Guidance (``animus3d_train.guidance``) only ever calls :meth:`VideoPrior.encode`,
+:meth:`VideoPrior.eps` / :meth:`VideoPrior.eps_many` and reads :attr:`VideoPrior.alphas_cumprod`.
 """
 
 from __future__ import annotations

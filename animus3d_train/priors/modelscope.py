@@ -162,11 +162,15 @@ class ModelScopePrior(VideoPrior):
             video: ``[B, T, H, W, 3]`` RGB in [0, 1]; H and W multiples of 8.
 
         Returns:
-            ``[B, 4, T, H/8, W/8]`` float32 latents (posterior mean × scaling factor).
+            ``[B, 4, T, H/8, W/8]`` float32 latents (posterior mean × scaling factor). A video
+            whose frames are one frame expanded (stride 0 along T, as the trainer's static video
+            is) is encoded once and the latent expanded: the VAE is per-frame, so that is exact.
         """
         if video.ndim != 5 or video.shape[-1] != 3:
             raise ValueError(f"modelscope prior: encode: video shape {tuple(video.shape)}: expected [B, T, H, W, 3]")
         b, t, h, w, _ = video.shape
+        if t > 1 and video.stride(1) == 0:  # one frame expanded over T (the static video): encode it once
+            return self.encode(video[:, :1]).expand(-1, -1, t, -1, -1)
         if h % 8 or w % 8:
             raise ValueError(
                 f"modelscope prior: encode: frame size {h}×{w}: must be a multiple of 8 (the VAE's factor)"
@@ -291,8 +295,8 @@ class ModelScopePrior(VideoPrior):
         try:
             for step in range(int(steps)):
                 videos = [sample_static(generator)[0] for _ in range(self.config.adapter_batch)]
-                with torch.no_grad():
-                    x0 = self.encode(torch.cat(videos, dim=0))
+                with torch.no_grad():  # one encode per video keeps a static video's one-frame shortcut
+                    x0 = torch.cat([self.encode(v) for v in videos], dim=0)
                 g = generator.device
                 t = torch.randint(lo, hi + 1, (x0.shape[0],), generator=generator, device=g).to(x0.device)
                 noise = torch.randn(x0.shape, generator=generator, device=g, dtype=x0.dtype).to(x0.device)

@@ -20,7 +20,9 @@ def load(path: str | os.PathLike[str], format: str | None = None, **options: Any
             folder (or its manifest JSON).
         format: a name from :data:`animus3d_io.registry.FORMATS` to skip detection; by default
             the format is chosen by magic bytes first, then by suffix.
-        **options: passed to the format's reader (see each format's docs).
+        **options: the format's reader options (its ``read_options`` dataclass in the format table,
+            e.g. :class:`~animus3d_io.formats.usd_options.UsdReadOptions`); Python values or strings
+            such as ``"false"``, checked and typed before the file is read.
 
     Returns:
         The asset, with its coordinate frame recorded in ``asset.metadata.frame``.
@@ -29,13 +31,15 @@ def load(path: str | os.PathLike[str], format: str | None = None, **options: Any
         FileNotFoundError: the path does not exist.
         UnknownFormatError: no format matches; the message lists the known ones.
         MissingDependencyError: the format's library is missing; the message names the pip extra.
+        OptionError: an unknown option or a value that does not fit; the message lists the valid ones.
         FormatError: the file is malformed; the message locates the problem.
     """
     p = Path(path)
     entry = by_name(format) if format else detect_for_reading(p)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file or folder")
-    return entry.load_module().read(p, **options)
+    typed = entry.parse_options("read", options, path=p)
+    return entry.load_module().read(p, **typed)
 
 
 def save(
@@ -57,14 +61,26 @@ def save(
             without a suffix is a PLY-sequence folder.
         format: a format name, overriding the suffix.
         validate: check the asset first and refuse to write an invalid one (default True).
-        **options: passed to the format's writer.
+        **options: the format's writer options (its ``write_options`` dataclass in the format table:
+            :class:`~animus3d_io.formats.ply_options.PlyWriteOptions`,
+            :class:`~animus3d_io.formats.usd_options.UsdWriteOptions`,
+            :class:`~animus3d_io.formats.gltf.options.GltfWriteOptions` …); Python values or strings
+            such as ``"false"`` (as ``animus3d convert --option`` passes them), checked and typed
+            before anything is validated or written.
+
+    Raises:
+        OptionError: an unknown option or a value that does not fit; the message names the format,
+            the option and the value, and lists the valid options with their types and defaults.
+        SaveError: writing failed (e.g. the disk is full): an ``OSError`` whose message starts with
+            ``path``; every existing file is left as it was.
     """
     p = Path(path)
     entry = by_name(format) if format else detect_for_writing(p)
+    typed = entry.parse_options("write", options, path=p)
     module = entry.load_module()
     if validate:
         ensure_valid(asset, source=str(p))
-    with staged() as stage:
-        module.write(asset, p, stage, **options)
+    with staged(p) as stage:
+        module.write(asset, p, stage, **typed)
         outputs = stage.outputs
     return outputs

@@ -58,6 +58,57 @@ class FormatError(Animus3DError, ValueError):
         super().__init__(": ".join(parts))
 
 
+class OptionError(FormatError, TypeError):
+    """An unknown or badly typed reader/writer option (``save(..., key=value)`` or ``--option KEY=VALUE``).
+
+    A :class:`FormatError` (so a ``ValueError``) and also a ``TypeError``, which is what Python raises
+    for an unexpected keyword argument and what the writers raised before, so either ``except`` works.
+
+    Raised by :mod:`animus3d_io.options`. The message names the file, the format, the option and the
+    bad value, and lists the valid options with their types and defaults, e.g.
+    ``o.ply: value 'maybe': PLY option ascii: expected a boolean: …; valid PLY writer options: ascii
+    (bool, default false)``.
+
+    Attributes:
+        format: the format's display name (``"PLY"``, ``"glTF"``).
+        role: ``"reader"`` or ``"writer"``.
+        option: the (first) offending option name.
+        value: its value as given (also for an unknown option).
+
+    Args:
+        message: the sentence after the file (and ``value …:``, when ``has_value``).
+        format: see Attributes.
+        role: see Attributes.
+        option: see Attributes.
+        value: see Attributes.
+        has_value: show ``value`` before the message (a bad value; an unknown option shows its own).
+        path: the file being read or written, or None.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        format: str,
+        role: str,
+        option: str,
+        value: Any = None,
+        has_value: bool = False,
+        path: str | Path | None = None,
+    ) -> None:
+        super().__init__(message, path=path, value=value if has_value else None, has_value=has_value)
+        self.value = value  # also an unknown option's value, which the message shows beside its name
+        self.format = format
+        self.role = role
+        self.option = option
+        self._has_value = has_value
+
+    def located(self, path: str | Path) -> OptionError:
+        """The same error, naming ``path`` (for checks made before the file was known)."""
+        return OptionError(self.reason, format=self.format, role=self.role, option=self.option, value=self.value,
+                           has_value=self._has_value, path=path)
+
+
 class NotMyFormat(Animus3DError):
     """Raised by a reader's sniffing code to say "this file is not mine" (never a real failure)."""
 

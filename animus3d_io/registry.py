@@ -5,19 +5,31 @@ A format joins the library with one line in :data:`FORMATS`. Its module provides
 - ``read(path: Path, **options) -> SplatAsset``
 - ``write(asset: SplatAsset, path: Path, stage: Stage, **options) -> None``, which must write
   every output file into a path obtained from ``stage.reserve(final_path)`` (see
-  :mod:`animus3d_io.atomic`), never to the final path directly;
+  :mod:`animus3d_io.atomic`), never to the final path directly, and any intermediate file (or a
+  library's own temporary files) into ``stage.scratch(final_path)``, never the system temp folder;
 - optionally ``sniff(head: bytes, path: Path) -> bool``, consulted when several entries' magic
   bytes match (e.g. two JSON-based formats).
+
+The entry names the format's option dataclasses (``read_options`` / ``write_options``, subclasses
+of :class:`animus3d_io.options.FormatOptions`, in modules that import no third-party library).
+:func:`animus3d_io.load` and :func:`animus3d_io.save` check and type the keyword options against
+them before the reader or writer runs, and ``animus3d formats`` lists them.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from .errors import MissingDependencyError, UnknownFormatError
+
+if TYPE_CHECKING:
+    from .options import FormatOptions
 
 
 @dataclass(frozen=True)
@@ -33,6 +45,9 @@ class FormatEntry:
         directory: True when the format's "file" is a folder.
         requires: import names of the third-party libraries the module needs.
         extra: the pip extra that installs them, named in the error when one is missing.
+        read_options: ``"module:Class"`` of the reader's options dataclass, or None (options are
+            then passed to ``read`` unchecked).
+        write_options: ``"module:Class"`` of the writer's options dataclass, or None.
     """
 
     name: str
@@ -43,6 +58,33 @@ class FormatEntry:
     directory: bool = False
     requires: tuple[str, ...] = ()
     extra: str | None = None
+    read_options: str | None = None
+    write_options: str | None = None
+
+    def options_class(self, role: str) -> type[FormatOptions] | None:
+        """The options dataclass of ``role`` (``"read"`` or ``"write"``), or None when the entry names none.
+
+        Its module imports no third-party library, so this works without the format's extra.
+        """
+        ref = {"read": self.read_options, "write": self.write_options}[role]
+        if ref is None:
+            return None
+        module, _, name = ref.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+    def parse_options(self, role: str, options: Mapping[str, Any],
+                      path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+        """``options`` checked and typed by the ``role`` dataclass: ``{name: typed value}`` for the keys given.
+
+        Raises:
+            OptionError: an unknown key or a value that does not fit; the message names the file,
+                the format, the option and the value, and lists the valid options.
+        """
+        cls = self.options_class(role)
+        if cls is None:
+            return dict(options)
+        parsed = cls.parse(options, path=path)
+        return {key: getattr(parsed, key) for key in options}
 
     def load_module(self) -> ModuleType:
         """Import the format's module, turning a missing library into a located install hint."""
@@ -60,15 +102,23 @@ class FormatEntry:
 
 FORMATS: tuple[FormatEntry, ...] = (
     FormatEntry("ply", "INRIA 3DGS PLY (binary either endian, or ASCII)", (".ply",),
-                "animus3d_io.formats.ply", magic=(b"ply\n", b"ply\r\n", b"ply\r"), requires=("plyfile",), extra="ply"),
+                "animus3d_io.formats.ply", magic=(b"ply\n", b"ply\r\n", b"ply\r"), requires=("plyfile",), extra="ply",
+                read_options="animus3d_io.formats.ply_options:PlyReadOptions",
+                write_options="animus3d_io.formats.ply_options:PlyWriteOptions"),
     FormatEntry("ply-sequence", "folder of per-frame PLYs with a JSON manifest", (".json", ""),
                 "animus3d_io.formats.ply_sequence", magic=(b"{",), directory=True,
-                requires=("plyfile", "jsonschema"), extra="ply"),
+                requires=("plyfile", "jsonschema"), extra="ply",
+                read_options="animus3d_io.formats.ply_options:PlySequenceReadOptions",
+                write_options="animus3d_io.formats.ply_options:PlySequenceWriteOptions"),
     FormatEntry("usd", "OpenUSD ParticleField3DGaussianSplat with time samples", (".usda", ".usdc", ".usdz", ".usd"),
                 "animus3d_io.formats.usd", magic=(b"#usda", b"PXR-USDC", b"PK\x03\x04"),
-                requires=("pxr",), extra="usd"),
+                requires=("pxr",), extra="usd",
+                read_options="animus3d_io.formats.usd_options:UsdReadOptions",
+                write_options="animus3d_io.formats.usd_options:UsdWriteOptions"),
     FormatEntry("gltf", "glTF 2.0 / GLB with KHR_gaussian_splatting", (".glb", ".gltf"),
-                "animus3d_io.formats.gltf", magic=(b"glTF", b"{"), requires=(), extra="gltf"),
+                "animus3d_io.formats.gltf", magic=(b"glTF", b"{"), requires=(), extra="gltf",
+                read_options="animus3d_io.formats.gltf.options:GltfReadOptions",
+                write_options="animus3d_io.formats.gltf.options:GltfWriteOptions"),
 )
 
 

@@ -8,7 +8,6 @@ A checkpoint is a folder ``<run>/checkpoints/step_<k>/`` holding ``state.safeten
 from __future__ import annotations
 
 import json
-import os
 import random
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from animus3d_io.atomic import write_atomically
+from animus3d_io.atomic import staged, write_atomically
 
 STATE_FORMAT = "animus3d.train_state"
 STATE_VERSION = 1
@@ -110,19 +109,20 @@ def load_optimizer(
 def write_checkpoint(
     folder: Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any], config_json: dict[str, Any]
 ) -> Path:
-    """Write a checkpoint folder atomically (files go to ``<folder>.tmp`` first, then renamed)."""
+    """Write a checkpoint folder atomically, then point ``latest.json`` at it.
+
+    The files go into a temporary folder beside ``folder`` (named so that a later save can
+    recognise and remove it if this process is killed), are flushed to the disk, and the folder is
+    renamed onto ``folder`` (:func:`animus3d_io.atomic.staged`): a failed or killed write leaves
+    the previous checkpoint of that name, and ``latest.json``, as they were.
+    """
     folder = Path(folder)
-    tmp = folder.with_name(folder.name + ".tmp")
-    tmp.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp / "state.safetensors"))
     body = {"format": STATE_FORMAT, "version": STATE_VERSION, **meta}
-    (tmp / "state.json").write_text(json.dumps(body, indent=1, sort_keys=True) + "\n")
-    (tmp / "config.json").write_text(json.dumps(config_json, indent=2, sort_keys=True) + "\n")
-    if folder.exists():
-        for child in folder.iterdir():
-            child.unlink()
-        folder.rmdir()
-    os.replace(tmp, folder)
+    with staged(folder) as stage:
+        tmp = stage.reserve(folder, directory=True)
+        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp / "state.safetensors"))
+        (tmp / "state.json").write_text(json.dumps(body, indent=1, sort_keys=True) + "\n")
+        (tmp / "config.json").write_text(json.dumps(config_json, indent=2, sort_keys=True) + "\n")
     latest = folder.parent / "latest.json"
     pointer = json.dumps({"checkpoint": folder.name, "step": meta.get("step")}) + "\n"
     write_atomically(latest, lambda tmp: tmp.write_text(pointer))

@@ -362,13 +362,14 @@ def test_cli_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     asset = make_asset(14, frames=2)
     animus3d_io.save(asset, src)
     out = tmp_path / "out.gltf"
-    assert main(["--quiet", "convert", str(src), str(out), "--frame", "RFU", "-o", "animation=flipbook",
-                 "-o", "rotation=short"]) == 0
+    # Adapted (issue 11): `-o` now means --output in every command; writer options are `--option KEY=VALUE`.
+    assert main(["--quiet", "convert", str(src), str(out), "--frame", "RFU", "--option", "animation=flipbook",
+                 "--option", "rotation=short"]) == 0
     assert "frame RUB → RFU" in capsys.readouterr().out
     back = animus3d_io.load(out, frame="source")
     assert back.metadata.frame.code == "RFU" and gltf.describe(out)["animation"] == "flipbook, 2 frames"
     assert_round_trip(convert_frame(back, "RDF"), asset, quat_tol=1e-7)
-    assert main(["convert", str(src), str(tmp_path / "bad.glb"), "-o", "animation=video"]) == 1
+    assert main(["convert", str(src), str(tmp_path / "bad.glb"), "--option", "animation=video"]) == 1
     assert "glTF option animation: must be one of" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["convert", str(src), str(out), "--frame", "XYZ"])

@@ -424,7 +424,9 @@ def test_static_asset_metadata_and_empty_asset(tmp_path: Path) -> None:
 
 
 def test_unknown_option_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(TypeError, match="unknown option"):
+    # Adapted (issue 11): the message now comes from the shared option parser ("unknown USD writer
+    # option(s) [...]; valid USD writer options: ..."); the error is still a TypeError (an OptionError).
+    with pytest.raises(TypeError, match=r"unknown USD writer option\(s\) \['halfs'\].*valid USD writer options: half"):
         a3.save(random_asset(frames=0), tmp_path / "x.usda", halfs=True)
 
 

@@ -1,22 +1,27 @@
-"""``animus3d convert IN OUT``: read any supported file, optionally change its frame, write another."""
+"""``animus3d convert IN [OUT | -o OUT] [--option KEY=VALUE …]``: read any supported file, optionally
+change its frame, write another."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
+from pathlib import Path
 from typing import Any
 
 from ..api import load, save
 from ..errors import Animus3DError
 from ..frame import CoordinateFrame
+from ..options import parse_key_value
+from ..registry import FORMATS, by_name, detect_for_writing
 from ..transforms import convert_frame
 
 
 def _option(text: str) -> tuple[str, str]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"--option {text!r}: expected key=value, e.g. animation=flipbook")
-    return key.strip().replace("-", "_"), value.strip()
+    try:
+        return parse_key_value(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--option {exc}") from None
 
 
 def _frame(text: str) -> CoordinateFrame:
@@ -26,30 +31,73 @@ def _frame(text: str) -> CoordinateFrame:
         raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
+def options_epilog() -> str:
+    """Every format's writer options (name, type, default), from its dataclass, for ``--help``."""
+    lines = ["writer options (--option KEY=VALUE; booleans: true/false, yes/no, on/off, 1/0):"]
+    for entry in FORMATS:
+        cls = entry.options_class("write")
+        specs = [] if cls is None else cls.specs()
+        text = f"{entry.name}: " + (", ".join(str(s) for s in specs) or "none")
+        lines += textwrap.wrap(text, width=100, initial_indent="  ", subsequent_indent="      ")
+    lines.append("see `animus3d formats` for what each option does")
+    return "\n".join(lines)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``animus3d convert``."""
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = options_epilog()
     parser.add_argument("input", help="file or PLY-sequence folder to read")
-    parser.add_argument("output", help="file or folder to write; the suffix picks the format")
+    parser.add_argument("output", nargs="?", help="file or folder to write; the suffix picks the format "
+                                                  "(or give it with -o/--output)")
+    parser.add_argument("-o", "--output", dest="output_path", metavar="OUTPUT",
+                        help="the file or folder to write, as for the other commands (instead of the positional)")
     parser.add_argument("--frame", type=_frame, metavar="CODE",
                         help="convert to this coordinate frame first (e.g. RUB, RFU, RDF); positions, rotations "
                              "and SH are rotated. glTF is always written in glTF's RUB, whatever this says")
     parser.add_argument("--format", metavar="NAME", help="output format name (default: from the suffix)")
     parser.add_argument("--input-format", metavar="NAME", help="input format name (default: detected)")
-    parser.add_argument("--option", "-o", action="append", type=_option, default=[], metavar="KEY=VALUE",
-                        help="writer option, repeatable (glTF: animation=morph|flipbook, rotation=float|short|byte, "
-                             "scale=float|ushort|ubyte, opacity=float|ushort|ubyte, sh_degree=N, "
-                             "buffer=external|embedded)")
+    parser.add_argument("--option", action="append", type=_option, default=[], metavar="KEY=VALUE",
+                        help="writer option of the output format, repeatable, e.g. --option ascii=true (PLY), "
+                             "--option animation=flipbook (glTF), --option half=true (USD); listed below")
+
+
+def _known_option_names() -> set[str]:
+    return {spec.name for entry in FORMATS if (cls := entry.options_class("write")) for spec in cls.specs()}
+
+
+def _output(args: argparse.Namespace) -> str | None:
+    """The output path from the positional or ``-o``; None (after a message) when not exactly one is given."""
+    flag = args.output_path
+    if flag is not None and "=" in flag and parse_key_value(flag)[0] in _known_option_names():
+        print(f"animus3d convert: error: -o {flag!r}: -o is the output path (-o/--output), as in the other "
+              f"commands; pass a writer option with --option {flag}", file=sys.stderr)
+        return None
+    if args.output is not None and args.output_path is not None:
+        print(f"animus3d convert: error: two outputs given ({args.output!r} and -o {args.output_path!r}); "
+              "give the output once, as a positional or with -o/--output", file=sys.stderr)
+        return None
+    if args.output is None and args.output_path is None:
+        print("animus3d convert: error: no output given; add it after the input or with -o/--output",
+              file=sys.stderr)
+        return None
+    return args.output if args.output is not None else args.output_path
 
 
 def run(args: argparse.Namespace) -> int:
-    """Convert; prints what was written. Returns 0, or 1 with a located message on failure."""
+    """Convert; prints what was written. Returns 0, 1 with a located message on failure, 2 on usage errors."""
+    output = _output(args)
+    if output is None:
+        return 2
+    options: dict[str, Any] = dict(args.option)
     try:
+        target = by_name(args.format) if args.format else detect_for_writing(Path(output))
+        target.parse_options("write", options, path=output)  # a bad option fails before the input is read
         asset = load(args.input, format=args.input_format)
         before = asset.metadata.frame.code
         if args.frame is not None:
             asset = convert_frame(asset, args.frame)
-        options: dict[str, Any] = dict(args.option)
-        written = save(asset, args.output, format=args.format, **options)
+        written = save(asset, output, format=args.format, **options)
     except (Animus3DError, FileNotFoundError) as exc:
         print(f"animus3d convert: error: {exc}", file=sys.stderr)
         return 1

@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "info": ("animus3d_io.cli.info", "print what a file holds: splats, SH degree, frames, bounds, frame, memory"),
     "validate": ("animus3d_io.cli.validate_cmd", "check a file and exit non-zero with located messages"),
     "convert": ("animus3d_io.cli.convert", "convert between formats (PLY, PLY sequence, USD, glTF)"),
-    "formats": ("animus3d_io.cli.formats_cmd", "list the supported formats"),
+    "formats": ("animus3d_io.cli.formats_cmd", "list the supported formats and their reader/writer options"),
     "bake": ("animus3d_io.cli.bake", "re-bake an asset's motion field at a frame rate"),
     "animate": ("animus3d_train.cli.animate", "animate a canonical splat object from a text prompt [train]"),
     "demo": ("animus3d_train.cli.demo", "animate the bundled sample on CPU with the reference prior [train]"),

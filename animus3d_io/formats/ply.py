@@ -52,6 +52,7 @@ from .ply_header import (
     size_errors,
     unread_notes,
 )
+from .ply_options import PlyReadOptions, PlyWriteOptions
 from .ply_rows import Encoder, decode
 
 __all__ = [
@@ -99,12 +100,14 @@ def read(path: str | Path, *, frame: CoordinateFrame | str | None = None) -> Spl
         The asset; ``metadata.provenance`` holds ``source``, ``format`` and ``encoding``.
 
     Raises:
+        OptionError: ``frame`` is not a coordinate frame code.
         FormatError: the file is not a readable 3DGS PLY; the message locates the problem.
     """
     path = Path(path)
+    opts = PlyReadOptions.parse({"frame": frame}, path=path)
     splats, header = read_splats(path)
     tags = header.tags()
-    return SplatAsset(splats, None, _metadata(path, header, tags, frame))
+    return SplatAsset(splats, None, _metadata(path, header, tags, opts.frame))
 
 
 def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -> Metadata:
@@ -252,17 +255,28 @@ def _write_text_rows(fh: BinaryIO, chunk: np.ndarray, fields: list[tuple[str, st
     fh.write(("\n".join(lines) + "\n").encode("ascii") if lines else b"")
 
 
-def write(asset: SplatAsset, path: Path, stage: Stage, *, ascii: bool = False) -> None:
+def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     """Write an asset's canonical splats as one PLY (the registry's writer entry point).
 
     An animated asset's motion cannot live in one PLY: it is left out with a warning that
     names the ``ply-sequence`` format, which keeps it.
+
+    Args:
+        asset: the asset.
+        path: the final ``.ply`` path; the data goes to ``stage.reserve(path)``.
+        stage: the save's :class:`~animus3d_io.atomic.Stage`.
+        **options: see :class:`~animus3d_io.formats.ply_options.PlyWriteOptions` (``ascii``); strings
+            such as ``"false"`` are parsed, never taken as truthy.
+
+    Raises:
+        OptionError: an unknown option or a value that does not fit (names the valid options).
     """
+    opts = PlyWriteOptions.parse(options, path=path)
     if asset.motion is not None:
         warnings.warn(f"{path}: a single PLY holds only the canonical splats; the motion "
                       f"({asset.motion.kind}) is not written. Save to a folder (format 'ply-sequence') "
                       "to keep it.", stacklevel=3)
-    write_splats(asset.splats, stage.reserve(path), asset.metadata, ascii=ascii)
+    write_splats(asset.splats, stage.reserve(path), asset.metadata, ascii=opts.ascii)
 
 
 # ------------------------------------------------------------------------------ validate / describe

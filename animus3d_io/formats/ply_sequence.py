@@ -34,6 +34,7 @@ from ..progress import progress
 from ..splats import Splats
 from . import ply
 from .foreign import sog_meta_error
+from .ply_options import PlySequenceReadOptions, PlySequenceWriteOptions
 
 MANIFEST = "sequence.json"
 CANONICAL = "canonical.ply"
@@ -192,11 +193,13 @@ def read(path: str | Path, *, frame: CoordinateFrame | str | None = None, varyin
             canonical's values, with a warning).
 
     Raises:
+        OptionError: ``frame`` or ``varying`` does not fit (see
+            :class:`~animus3d_io.formats.ply_options.PlySequenceReadOptions`).
         FormatError: a bad manifest (file + JSON pointer), a missing or unlisted frame file, a
             frame whose splat count differs from the canonical's, or a malformed PLY.
     """
-    if varying not in ("error", "canonical"):
-        raise ValueError(f"varying={varying!r}: must be 'error' or 'canonical'")
+    opts = PlySequenceReadOptions.parse({"frame": frame, "varying": varying}, path=path)
+    frame, varying = opts.frame, opts.varying
     folder, manifest = _locate(Path(path))
     data = _load_json(manifest)
     check_manifest(data, manifest)
@@ -297,7 +300,7 @@ def _fps(metadata: Metadata, times: np.ndarray) -> float | None:
     return None
 
 
-def write(asset: SplatAsset, path: Path, stage: Stage, *, ascii: bool = False) -> None:
+def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     """Write ``canonical.ply``, ``frame_0000.ply`` … and ``sequence.json`` into a staged folder.
 
     A motion that is not baked (e.g. a motion field) is baked with :meth:`SplatAsset.baked_motion`
@@ -308,9 +311,16 @@ def write(asset: SplatAsset, path: Path, stage: Stage, *, ascii: bool = False) -
         path: the sequence folder; an existing folder is replaced only if it holds nothing but a
             previous sequence.
         stage: the save's :class:`~animus3d_io.atomic.Stage`.
-        ascii: write ASCII PLY files.
+        **options: see :class:`~animus3d_io.formats.ply_options.PlySequenceWriteOptions` (``ascii``:
+            write ASCII PLY files); strings such as ``"false"`` are parsed, never taken as truthy.
+
+    Raises:
+        OptionError: an unknown option or a value that does not fit (names the valid options).
+        FormatError: the folder holds other files, or the manifest cannot be written.
     """
     path = Path(path)
+    opts = PlySequenceWriteOptions.parse(options, path=path)
+    ascii = opts.ascii
     _refuse_foreign_folder(path)
     md = asset.metadata
     baked = asset.baked_motion()

@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from .extension_check import describe, validate_file
-from .options import GltfWriteOptions
+from .options import GltfReadOptions, GltfWriteOptions
 from .reader import read
 from .writer import write
 
@@ -34,4 +34,4 @@ def sniff(head: bytes, path: Path) -> bool:
     return isinstance(doc, dict) and isinstance(doc.get("asset"), dict) and "version" in doc["asset"]
 
 
-__all__ = ["GltfWriteOptions", "describe", "read", "sniff", "validate_file", "write"]
+__all__ = ["GltfReadOptions", "GltfWriteOptions", "describe", "read", "sniff", "validate_file", "write"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 KHR = "KHR_gaussian_splatting"
 VENDOR = "ANIMUS3D_splat_asset"
 VENDOR_VERSION = 1
@@ -13,7 +15,8 @@ COLOR_SPACES = ("srgb_rec709_display", "lin_rec709_display")
 PROJECTIONS = ("perspective", "orthographic")
 SORTING_METHODS = ("cameraDistance", "zDepth")
 KNOWN_EXTENSIONS = frozenset({KHR, VENDOR, "KHR_mesh_quantization"})
-ANIMATION_MODES = ("morph", "flipbook")
+AnimationMode = Literal["morph", "flipbook"]
+ANIMATION_MODES: tuple[str, ...] = get_args(AnimationMode)
 
 FLOAT, BYTE, UBYTE, SHORT, USHORT, UINT = 5126, 5120, 5121, 5122, 5123, 5125
 ALLOWED_COMPONENTS: dict[str, tuple[tuple[int, bool], ...]] = {

@@ -28,6 +28,7 @@ from .accessors import AccessorReader
 from .animation import flipbook_keyframes, morph_motion, weights_keyframes
 from .container import read_document
 from .names import KHR, KNOWN_EXTENSIONS, VENDOR
+from .options import GltfReadOptions
 from .primitive import PrimitiveData, decode_primitive, decode_targets
 
 _WXYZ = np.array([3, 0, 1, 2])
@@ -322,19 +323,19 @@ def read(path: Path, frame: str | CoordinateFrame | None = None, **options: Any)
         path: the file.
         frame: None (default) returns glTF's frame ``RUB``; ``"source"`` returns the frame our
             writer converted from (``RUB`` for other tools' files); any frame code converts.
-        **options: none other are accepted.
+        **options: none other are accepted (see :class:`~animus3d_io.formats.gltf.options.GltfReadOptions`).
 
     Returns:
         The asset; ``metadata.frame`` says its frame.
 
     Raises:
+        OptionError: an unknown option, or a ``frame`` that is not a frame code or "source".
         FormatError: malformed file, a missing required extension, or values out of range.
     """
-    if options:
-        raise FormatError(f"unknown glTF reader option(s) {sorted(options)}; known: ['frame']", path=path)
     path = Path(path)
+    opts = GltfReadOptions.parse({"frame": frame, **options}, path=path)
     try:
-        return _read(path, frame)
+        return _read(path, opts.frame)
     except FormatError:
         raise
     except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:

@@ -280,13 +280,15 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
             recorded in the vendor extension).
         path: the target file; ``.gltf`` writes ``<stem>.bin`` beside it unless ``buffer=embedded``.
         stage: the :class:`~animus3d_io.atomic.Stage` of this save.
-        **options: see :class:`~animus3d_io.formats.gltf.options.GltfWriteOptions`.
+        **options: see :class:`~animus3d_io.formats.gltf.options.GltfWriteOptions`; strings (from
+            ``--option KEY=VALUE``) are parsed by :mod:`animus3d_io.options`.
 
     Raises:
-        FormatError: an option is unknown or a value cannot be encoded as requested.
+        OptionError: an option is unknown or its value does not fit (names the valid options).
+        FormatError: a value cannot be encoded as requested.
     """
     path = Path(path)
-    opts = GltfWriteOptions.from_options(options)
+    opts = GltfWriteOptions.parse(options, path=path)
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise FormatError("the glTF writer writes .glb or .gltf files", path=path, value=path.suffix)

@@ -21,6 +21,9 @@ Importing this module imports nothing from ``pxr``.
 from __future__ import annotations
 
 import re
+from typing import get_args
+
+from ..usd_options import ProjectionHint, SortingHint
 
 SPLAT_TYPE = "ParticleField3DGaussianSplat"
 POINTS_TYPE = "Points"
@@ -51,8 +54,10 @@ PER_SPLAT = (POSITIONS, ORIENTATIONS, SCALES, OPACITIES)
 UNIFORM_SPLAT_ATTRIBUTES = (SH_DEGREE, PROJECTION_HINT, SORTING_HINT, "orientation", "purpose", "doubleSided")
 """Uniform attributes of the splat prim: time samples on them are an error."""
 
-PROJECTION_MODES = ("perspective", "tangential")
-SORTING_MODES = ("zDepth", "cameraDistance", "rayHitDistance")
+PROJECTION_MODES: tuple[str, ...] = get_args(ProjectionHint)
+"""The schema's ``projectionModeHint`` tokens (``perspective``, ``tangential``)."""
+SORTING_MODES: tuple[str, ...] = get_args(SortingHint)
+"""The schema's ``sortingModeHint`` tokens (``zDepth``, ``cameraDistance``, ``rayHitDistance``)."""
 
 # Our own attributes on the splat prim.
 TIMES_ATTR = f"{NAMESPACE}:times"

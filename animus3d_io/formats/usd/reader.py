@@ -25,6 +25,7 @@ from ...errors import FormatError
 from ...frame import CoordinateFrame
 from ...motion import BakedMotion
 from ...splats import Splats
+from ..usd_options import UsdReadOptions
 from . import layout as L
 from .fallback import read_points
 from .field_schema import has_field, read_field
@@ -289,9 +290,12 @@ def read(path: Path, prim_path: str | None = None, bake_xform: bool = False) -> 
         code we recorded, when its up axis agrees with the stage).
 
     Raises:
+        OptionError: an option value that does not fit (see :class:`~animus3d_io.formats.usd_options.UsdReadOptions`).
         FormatError: the file breaks one of the rules in the module docstring.
     """
     path = Path(path)
+    opts = UsdReadOptions.parse({"prim_path": prim_path, "bake_xform": bake_xform}, path=path)
+    prim_path, bake_xform = opts.prim_path, opts.bake_xform
     stage = open_stage(path)
     prim = choose_prim(stage, path, prim_path)
     info = _our_info(prim)

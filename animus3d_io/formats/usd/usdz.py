@@ -10,7 +10,11 @@ not checked against the file's length.
 
 from __future__ import annotations
 
+import errno
+import os
+import re
 import struct
+import zipfile
 from pathlib import Path
 
 from ...errors import FormatError, Problem
@@ -22,18 +26,85 @@ _LOCAL_SIZE = struct.calcsize(_LOCAL_FMT)
 USD_LAYER_SUFFIXES = (".usda", ".usdc", ".usd")
 
 
-def write_usdz(layer_file: Path, out: Path) -> None:
-    """Package ``layer_file`` (a usdc/usda layer with no external dependencies) as ``out``.
+def write_usdz(layer_file: Path, out: Path, target: Path | None = None) -> None:
+    """Package ``layer_file`` (a usdc/usda layer with no external dependencies) as ``out``, and check it.
 
-    The layer is stored under its own file name; ``out`` may have any name (e.g. a temporary
-    one reserved by the atomic save).
+    The layer is stored under its own file name; ``out`` may have any name. USD's writer puts its
+    own temporary file beside ``out`` (``<stem>.XXXXXX``), so ``out`` should be in a folder the
+    caller owns (the atomic save's scratch folder).
+
+    ``Sdf.ZipFileWriter.Save`` returns True even when the disk filled up under it (it does not
+    check its writes), which once let a full disk replace a good ``.usdz`` by a truncated one. So
+    the package is read back: the zip directory must be whole and name exactly the layer, with its
+    size, stored, and every entry's CRC must match its data.
+
+    Args:
+        layer_file: the layer to package.
+        out: the package to write.
+        target: the path the user asked for, named by errors (default ``out``).
+
+    Raises:
+        SaveError: USD refused the layer or the file, or the package read back is incomplete.
     """
-    from pxr import Sdf
+    from pxr import Sdf, Tf
 
-    writer = Sdf.ZipFileWriter.CreateNew(str(out))
-    if not writer.AddFile(str(layer_file), layer_file.name):
-        raise FormatError("USD's zip writer refused the layer", path=out, value=layer_file.name)
-    writer.Save()
+    from ...atomic import SaveError
+
+    target = out if target is None else target
+    try:
+        writer = Sdf.ZipFileWriter.CreateNew(str(out))
+        if not writer.AddFile(str(layer_file), layer_file.name):
+            writer.Discard()
+            raise SaveError(target, f"USD's zip writer refused the layer {layer_file.name!r}", code=full_disk_code(out))
+        if not writer.Save():
+            raise SaveError(target, "USD's zip writer could not write the package", code=full_disk_code(out))
+    except Tf.ErrorException as exc:
+        raise SaveError(target, f"USD's zip writer failed: {tf_message(exc)}", code=full_disk_code(out)) from exc
+    problem = _incomplete(out, layer_file)
+    if problem is not None:
+        code = full_disk_code(out)
+        hint = "; the disk is full" if code == errno.ENOSPC else ""
+        raise SaveError(target, f"USD's zip writer reported success, but the package it wrote is incomplete "
+                                f"({problem}){hint}", code=code)
+
+
+def _incomplete(package: Path, layer_file: Path) -> str | None:
+    """Why ``package`` is not a whole zip holding exactly ``layer_file`` stored, or None when it is."""
+    size = layer_file.stat().st_size
+    try:
+        with zipfile.ZipFile(package) as zf:
+            infos = zf.infolist()
+            if [(i.filename, i.file_size, i.compress_type) for i in infos] != [(layer_file.name, size, 0)]:
+                found = [(i.filename, i.file_size, i.compress_type) for i in infos]
+                return f"expected one stored entry {layer_file.name!r} of {size} bytes, found {found}"
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        written = package.stat().st_size if package.is_file() else 0
+        return f"{written} bytes written for a {size}-byte layer: {exc}"
+    if bad is not None:
+        return f"entry {bad!r} fails its CRC check"
+    return None
+
+
+def full_disk_code(path: Path) -> int | None:
+    """``errno.ENOSPC`` when the file system holding ``path`` has (almost) no room left, else None.
+
+    USD reports failed writes as text; this gives its errors the ``errno`` that Python's own would carry.
+    """
+    try:
+        st = os.statvfs(path.parent)
+    except (OSError, AttributeError):  # no statvfs on Windows
+        return None
+    return errno.ENOSPC if st.f_bavail * st.f_frsize < 64 * 1024 else None
+
+
+def tf_message(exc: BaseException) -> str:
+    """The distinct messages of a ``Tf.ErrorException`` (which repeats each failed write), on one line."""
+    found = re.findall(r"^\s*Error in '.*?' at line \d+ in file .*? : '(.*)'\s*$", str(exc), flags=re.MULTILINE)
+    messages = list(dict.fromkeys(m for m in found if m))
+    if not messages:
+        return " ".join(str(exc).split())[:300]
+    return "; ".join(messages[:4]) + (f" (and {len(messages) - 4} more)" if len(messages) > 4 else "")
 
 
 def local_entries(data: bytes, source: str) -> list[tuple[str, int, int, int]]:

@@ -8,24 +8,26 @@ default values, one time sample per baked frame on every attribute that the moti
 
 from __future__ import annotations
 
+import errno
 import json
-import tempfile
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdVol, Vt
+from pxr import Sdf, Tf, Usd, UsdGeom, UsdVol, Vt
 
 from ...asset import SplatAsset
-from ...atomic import Stage
+from ...atomic import SaveError, Stage
 from ...errors import FormatError
 from ...motion import BakedMotion
 from ...splats import Splats
+from ..usd_options import UsdWriteOptions
 from . import layout as L
 from .fallback import write_fallback
 from .field_schema import split_field_motion, write_field
 from .geometry import ellipsoid_half_extents, extent_f32
-from .usdz import write_usdz
+from .usdz import full_disk_code, tf_message, write_usdz
 from .vtarrays import EXTRA_TYPES, SDF_TYPES, to_vt
 
 HALF_MAX = 65504.0
@@ -154,26 +156,10 @@ def _write_extras(prim: Usd.Prim, extras: dict[str, np.ndarray]) -> None:
         attr.SetCustomDataByKey(L.KEY_DTYPE, array.dtype.str)
 
 
-def build_stage(
-    asset: SplatAsset,
-    path: Path,
-    file_format: str,
-    *,
-    half: bool = False,
-    fallback: bool = True,
-    up_axis: str | None = None,
-    projection_hint: str = "perspective",
-    sorting_hint: str = "zDepth",
-    fallback_purpose: str = "default",
-    root_name: str | None = None,
-) -> Usd.Stage:
-    """The in-memory stage for ``asset`` (see :func:`write` for the options)."""
-    if projection_hint not in L.PROJECTION_MODES:
-        raise ValueError(f"projection_hint {projection_hint!r}: must be one of {list(L.PROJECTION_MODES)}")
-    if sorting_hint not in L.SORTING_MODES:
-        raise ValueError(f"sorting_hint {sorting_hint!r}: must be one of {list(L.SORTING_MODES)}")
-    if fallback_purpose not in ("default", "proxy", "guide", "render"):
-        raise ValueError(f"fallback_purpose {fallback_purpose!r}: must be default, proxy, guide or render")
+def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWriteOptions | None = None) -> Usd.Stage:
+    """The in-memory stage for ``asset`` (see :class:`~animus3d_io.formats.usd_options.UsdWriteOptions`)."""
+    opts = options or UsdWriteOptions()
+    half, up_axis, root_name = opts.half, opts.up_axis, opts.root_name
     source_frame = asset.metadata.frame.code
     asset = prepare_asset(asset, up_axis)
     canonical: Splats = asset.splats
@@ -207,8 +193,8 @@ def build_stage(
     w.set(L.OPACITIES, canonical.opacities)
     w.set(L.SH_COEFFS, canonical.sh.reshape(n * canonical.sh.shape[1], 3))
     gs.CreateRadianceSphericalHarmonicsDegreeAttr().Set(int(canonical.sh_degree))
-    gs.CreateProjectionModeHintAttr().Set(projection_hint)
-    gs.CreateSortingModeHintAttr().Set(sorting_hint)
+    gs.CreateProjectionModeHintAttr().Set(opts.projection_hint)
+    gs.CreateSortingModeHintAttr().Set(opts.sorting_hint)
 
     stored_q, stored_s = w.stored(canonical.quats), w.stored(canonical.scales)
     half_ext = ellipsoid_half_extents(stored_q, stored_s)
@@ -250,9 +236,9 @@ def build_stage(
     _write_extras(prim, canonical.extras)
     if field_motion is not None:
         write_field(prim, field_motion, field_matrix)
-    if fallback:
+    if opts.fallback:
         write_fallback(st, f"{root_path}/{L.FALLBACK_PRIM}", canonical, baked,
-                       np.zeros(0) if codes is None else codes, asset.metadata.color_space, fallback_purpose)
+                       np.zeros(0) if codes is None else codes, asset.metadata.color_space, opts.fallback_purpose)
     return st
 
 
@@ -263,37 +249,45 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
         asset: the asset; a motion field is stored as a field *and* as baked time samples.
         path: the final path; the data goes to ``stage.reserve(path)`` and is renamed on commit.
         stage: the atomic-save stage.
-        **options:
-            half (bool, False): write the half-precision attributes (``positionsh`` …) instead
-                of the float ones; values beyond ±65504 are refused.
-            fallback (bool, True): add the ``UsdGeomPoints`` sibling for DCCs.
-            up_axis (None | "Y" | "Z"): None keeps an RUB (Y-up) or RFU (Z-up) asset's frame
-                and converts any other frame to RUB; "Y"/"Z" force RUB/RFU. Conversion rotates
-                positions, quaternions and SH (:func:`animus3d_io.transforms.convert_frame`).
-            projection_hint ("perspective"), sorting_hint ("zDepth"): the schema's hints.
-            fallback_purpose ("default"): purpose of the fallback prim.
-            root_name (str): the default prim's name (default: the asset's name, else "Asset").
+        **options: see :class:`~animus3d_io.formats.usd_options.UsdWriteOptions` (``half``, ``fallback``,
+            ``up_axis``, ``projection_hint``, ``sorting_hint``, ``fallback_purpose``, ``root_name``);
+            strings such as ``"false"`` are parsed, never taken as truthy.
 
     Raises:
+        OptionError: an unknown option or a value of the wrong type (names the option and the valid ones).
         FormatError: a value cannot be stored (e.g. beyond half range).
-        ValueError: an unknown option value.
+        SaveError: USD could not write the file (e.g. the disk is full); nothing is replaced.
     """
-    known = {"half", "fallback", "up_axis", "projection_hint", "sorting_hint", "fallback_purpose", "root_name"}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise TypeError(f"USD writer: unknown option(s) {unknown}; known: {sorted(known)}")
+    opts = UsdWriteOptions.parse(options, path=path)
     suffix = path.suffix.lower()
     file_format = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdc"}.get(suffix)
     if file_format is None:
         raise FormatError(f"USD writer: unsupported suffix {suffix!r} (use .usda, .usdc, .usd or .usdz)", path=path)
-    st = build_stage(asset, path, file_format, **options)
+    st = build_stage(asset, path, file_format, opts)
     tmp = stage.reserve(path)
+    # USD writes its own temporary file beside each file it writes (``<stem>.XXXXXX``): every USD
+    # write goes into a scratch folder of this save, which the next save recognises and removes if
+    # this one is killed, and the finished file is renamed onto the reserved path.
+    scratch = stage.scratch(path)
     if suffix != ".usdz":
-        if not st.GetRootLayer().Export(str(tmp)):
-            raise FormatError("USD could not write the layer", path=path)
+        layer_file = scratch / f"layer.{file_format}"
+        _export(st, layer_file, path)
+        os.replace(layer_file, tmp)
         return
-    with tempfile.TemporaryDirectory(prefix="animus3d-usdz-") as scratch:
-        inner = Path(scratch) / (L.identifier(path.stem, fallback="asset") + ".usdc")
-        if not st.GetRootLayer().Export(str(inner)):
-            raise FormatError("USD could not write the layer for the package", path=path)
-        write_usdz(inner, tmp)
+    inner = scratch / (L.identifier(path.stem, fallback="asset") + ".usdc")
+    _export(st, inner, path)
+    package = scratch / "package.usdz"
+    write_usdz(inner, package, target=path)
+    os.replace(package, tmp)
+
+
+def _export(st: Usd.Stage, out: Path, target: Path) -> None:
+    """Export the stage's root layer to ``out``; USD's failures become a :class:`SaveError` naming ``target``."""
+    try:
+        ok = st.GetRootLayer().Export(str(out))
+    except Tf.ErrorException as exc:
+        message = tf_message(exc)
+        code = full_disk_code(out) or (errno.ENOSPC if "No space left on device" in message else None)
+        raise SaveError(target, f"USD could not write the layer: {message}", code=code) from exc
+    if not ok:
+        raise SaveError(target, "USD could not write the layer", code=full_disk_code(out))

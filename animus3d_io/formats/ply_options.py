@@ -1,0 +1,75 @@
+"""Reader and writer options of the ``ply`` and ``ply-sequence`` formats.
+
+Kept apart from :mod:`.ply` and :mod:`.ply_sequence` so that ``animus3d formats`` and
+:func:`animus3d_io.save` can list and check them without plyfile or jsonschema. Parsing (from
+Python values or ``--option KEY=VALUE`` strings) is :mod:`animus3d_io.options`'.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+from ..frame import CoordinateFrame
+from ..options import FormatOptions
+
+
+@dataclass(frozen=True)
+class PlyWriteOptions(FormatOptions):
+    """How :func:`animus3d_io.formats.ply.write` encodes the file.
+
+    Attributes:
+        ascii: write text rows (format ascii 1.0) instead of binary little-endian; the values are
+            the same (9 significant digits for float32).
+    """
+
+    FORMAT: ClassVar[str] = "PLY"
+    ROLE: ClassVar[str] = "writer"
+
+    ascii: bool = False
+
+
+@dataclass(frozen=True)
+class PlyReadOptions(FormatOptions):
+    """Options of :func:`animus3d_io.formats.ply.read`.
+
+    Attributes:
+        frame: the coordinate frame of the data (e.g. RDF, RUB); none uses the frame our writer
+            recorded in the header, else RDF (COLMAP), since PLY records none.
+    """
+
+    FORMAT: ClassVar[str] = "PLY"
+    ROLE: ClassVar[str] = "reader"
+
+    frame: CoordinateFrame | None = None
+
+
+@dataclass(frozen=True)
+class PlySequenceWriteOptions(FormatOptions):
+    """How :func:`animus3d_io.formats.ply_sequence.write` encodes each frame's PLY.
+
+    Attributes:
+        ascii: write every PLY (canonical and frames) as ASCII instead of binary little-endian.
+    """
+
+    FORMAT: ClassVar[str] = "PLY sequence"
+    ROLE: ClassVar[str] = "writer"
+
+    ascii: bool = False
+
+
+@dataclass(frozen=True)
+class PlySequenceReadOptions(FormatOptions):
+    """Options of :func:`animus3d_io.formats.ply_sequence.read`.
+
+    Attributes:
+        frame: override the coordinate frame recorded in the manifest (none: the manifest's, else RDF).
+        varying: what to do when a frame changes SH colours or extra properties, which a baked
+            motion cannot carry: error (refuse) or canonical (keep the canonical's, with a warning).
+    """
+
+    FORMAT: ClassVar[str] = "PLY sequence"
+    ROLE: ClassVar[str] = "reader"
+
+    frame: CoordinateFrame | None = None
+    varying: Literal["error", "canonical"] = "error"

@@ -59,6 +59,10 @@ class GuidanceConfig:
         inversion_cfg_scale: CFG scale of the ε_θ calls inside DDIM inversion; 1 = the
             conditional ε_θ(x_t, t, c) the paper's equation writes.
         inversion_steps: DDIM-inversion steps from 0 to t (ISM's 5; the paper gives none).
+        inversion_stride: when > 0, walk the inversion in steps of at most this many timesteps
+            and take only as many steps as that needs, ``clamp(ceil(t / stride), 1,
+            inversion_steps)``: fewer UNet calls at small t with the same step size (0 = always
+            ``inversion_steps``).
         t_max: first timestep, as a fraction of 1000 (0.98, SDI / Dream-in-4D).
         t_min: last timestep fraction (0.3, inside the 0.25–0.5 of SDI / TC4D).
         t_schedule: ``"linear"`` anneals t_max → t_min over stage 2; ``"random"`` draws t
@@ -75,6 +79,7 @@ class GuidanceConfig:
     cfg_scale: float = 7.5
     inversion_cfg_scale: float = 1.0
     inversion_steps: int = 5
+    inversion_stride: int = 0
     t_max: float = 0.98
     t_min: float = 0.3
     t_schedule: str = "linear"
@@ -90,8 +95,16 @@ class GuidanceConfig:
         _check_positive(part, "inversion_cfg_scale", self.inversion_cfg_scale, strict=False)
         if int(self.inversion_steps) != self.inversion_steps or self.inversion_steps < 1:
             raise ValueError(f"{part}: inversion_steps {self.inversion_steps!r}: must be an integer ≥ 1")
+        if int(self.inversion_stride) != self.inversion_stride or self.inversion_stride < 0:
+            raise ValueError(f"{part}: inversion_stride {self.inversion_stride!r}: must be an integer ≥ 0")
         if not 0.0 < self.t_min <= self.t_max < 1.0:
             raise ValueError(f"{part}: t_min {self.t_min!r}, t_max {self.t_max!r}: need 0 < t_min ≤ t_max < 1")
+
+    def inversion_steps_at(self, t: int) -> int:
+        """Inversion steps for timestep ``t`` (``inversion_steps``, or fewer with ``inversion_stride``)."""
+        if self.inversion_stride <= 0:
+            return int(self.inversion_steps)
+        return max(1, min(int(self.inversion_steps), -(-int(t) // int(self.inversion_stride))))
 
     @property
     def resolved_static_prompt(self) -> str:

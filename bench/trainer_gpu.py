@@ -303,6 +303,19 @@ def main() -> int:
         print(json.dumps({name: variants[name]}), flush=True)
     dump(report, args.out)
     prior.config, trainer.config = pcfg, config
+    # inversion_stride keeps the step size and drops steps at small t: its saving over the whole
+    # annealed schedule, from the 5- and 1-step timings above (the cost is linear in the steps)
+    per_step = (base_s - variants["1 inversion step"]["s_per_iter"]) / 4
+    stride = dataclasses.replace(config.guidance, inversion_stride=200)
+    ts = [timestep_at(stride, k, 5000, trainer.generator) for k in range(5000)]
+    mean_steps = float(np.mean([stride.inversion_steps_at(t) for t in ts]))
+    sec = base_s - per_step * (5 - mean_steps)
+    variants["inversion_stride 200 over the 5k schedule (from the fit)"] = {
+        "s_per_iter": sec,
+        "ratio": sec / base_s,
+        "mean_inversion_steps": mean_steps,
+        "s_per_inversion_step": per_step,
+    }
 
     reset_peak()
     prior.config = dataclasses.replace(pcfg, vae_checkpoint=True)

@@ -6,11 +6,12 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-import torch
 
-from animus3d_train.config import GuidanceConfig
-from animus3d_train.guidance import compute_guidance, ddim_denoise, ddim_invert, timestep_at, timestep_grid, weight
-from animus3d_train.priors import FixedGaussianPrior, PriorCondition, ddim_alphas_cumprod, gaussian_eps
+torch = pytest.importorskip("torch")
+
+from animus3d_train.config import GuidanceConfig  # noqa: E402
+from animus3d_train.guidance import compute_guidance, ddim_denoise, ddim_invert, timestep_at, timestep_grid, weight  # noqa: E402
+from animus3d_train.priors import FixedGaussianPrior, PriorCondition, ddim_alphas_cumprod, gaussian_eps  # noqa: E402
 
 SHAPE = (2, 3, 4, 6, 6)  # [B, C, T, h, w]
 
@@ -163,3 +164,30 @@ def test_msd_refuses_no_static_branch_and_bad_switches():
 
     with pytest.raises(ValueError, match="MSD needs a static branch"):
         msd_guidance(prior, GuidanceConfig(static_branch="none"), mu_d, mu_s, 10, None, torch.Generator())
+
+
+def test_inversion_stride_takes_fewer_steps_at_small_t():
+    from animus3d_train.config import GuidanceConfig
+
+    fixed = GuidanceConfig(inversion_steps=5)
+    adaptive = GuidanceConfig(inversion_steps=5, inversion_stride=200)
+    assert [fixed.inversion_steps_at(t) for t in (980, 500, 50)] == [5, 5, 5]
+    assert [adaptive.inversion_steps_at(t) for t in (980, 801, 800, 500, 200, 50, 1)] == [5, 5, 4, 3, 1, 1, 1]
+    with pytest.raises(ValueError, match="inversion_stride -1: must be an integer ≥ 0"):
+        GuidanceConfig(inversion_stride=-1)
+
+
+def test_msd_with_an_inversion_stride_calls_the_prior_fewer_times():
+    from animus3d_train.guidance import msd_guidance
+
+    mu_d, mu_s = torch.zeros(1, 3, 2, 4, 4), torch.ones(1, 3, 2, 4, 4)
+    prior = FixedGaussianPrior(mu_d, mu_s, sigma=0.1, text_leak=0.0)
+    calls = []
+    original = prior.eps_many
+    prior.eps_many = lambda requests: calls.append(len(requests)) or original(requests)
+    z = torch.rand(1, 3, 2, 4, 4)
+    for stride, expected in ((0, [2] * 5 + [2]), (200, [2, 2, 2])):
+        calls.clear()
+        cfg = GuidanceConfig(inversion_steps=5, inversion_stride=stride, cfg_scale=1.0)
+        msd_guidance(prior, cfg, z, z, 300, None, torch.Generator())
+        assert calls == expected  # both branches in every call: inversion steps, then the final pair

@@ -70,6 +70,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--noise", choices=("inversion", "random"), default=None, help="ablation: noise")
     parser.add_argument("--cfg", type=float, default=None, help="CFG scale (default 7.5)")
+    parser.add_argument(
+        "--inversion-stride",
+        type=int,
+        default=None,
+        help="DDIM inversion in steps of at most this many timesteps: fewer UNet calls at small t (default 0: off)",
+    )
     parser.add_argument("--config", type=Path, default=None, help="a config.json to start from")
     parser.add_argument(
         "--run-dir",
@@ -106,7 +112,12 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     guide.update(
         {
             k: v
-            for k, v in (("static_branch", args.static_branch), ("noise", args.noise), ("cfg_scale", args.cfg))
+            for k, v in (
+                ("static_branch", args.static_branch),
+                ("noise", args.noise),
+                ("cfg_scale", args.cfg),
+                ("inversion_stride", args.inversion_stride),
+            )
             if v is not None
         }
     )

@@ -75,7 +75,7 @@ def noised_pair(
                 (latents_static, dataclasses.replace(cond_static, cfg_scale=inv_cfg)),
             ],
             t,
-            config.inversion_steps,
+            config.inversion_steps_at(t),
         )
         return inv_d.latents, inv_s.latents
     noise = random_noise(latents_dynamic, generator)

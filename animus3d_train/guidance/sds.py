@@ -42,7 +42,7 @@ def sds_guidance(
     with torch.no_grad():
         if config.noise == "inversion":
             inv_cond = PriorCondition(config.prompt, config.inversion_cfg_scale, "dynamic", cameras=cameras)
-            inv = ddim_invert(prior, latents, t, inv_cond, config.inversion_steps)
+            inv = ddim_invert(prior, latents, t, inv_cond, config.inversion_steps_at(t))
             x_t, noise = inv.latents, inv.noise
         else:
             noise = random_noise(latents, generator)

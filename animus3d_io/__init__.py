@@ -5,6 +5,7 @@
 >>> animus3d_io.save(asset, "walk.glb")           # doctest: +SKIP
 """
 
+from ._version import __version__
 from .api import load, save
 from .asset import Metadata, SplatAsset
 from .errors import (
@@ -20,8 +21,6 @@ from .frame import CoordinateFrame
 from .motion import BakedMotion, Motion
 from .splats import Splats
 from .validate import QUAT_NORM_TOLERANCE, validate
-
-__version__ = "0.1.0"
 
 __all__ = [
     "Animus3DError",

@@ -1,7 +1,9 @@
 """animus3d_train: the Animus3D trainer (Motion Score Distillation) on top of :mod:`animus3d_io`.
 
 Needs the ``train`` extra (torch and friends). Submodules are imported on demand; importing this
-package imports nothing heavy.
+package imports only :mod:`animus3d_io` (numpy), for the one version both share.
 """
 
-__version__ = "0.1.0"
+from animus3d_io._version import __version__
+
+__all__ = ["__version__"]

@@ -6,14 +6,16 @@ import math
 
 import numpy as np
 import pytest
-import torch
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
-from animus3d_io.motion import BakedMotion
-from animus3d_io.samples import figure_splats
-from animus3d_io.splats import Splats
-from animus3d_train.cameras import (
+torch = pytest.importorskip("torch")
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from animus3d_io.motion import BakedMotion  # noqa: E402
+from animus3d_io.samples import figure_splats  # noqa: E402
+from animus3d_io.splats import Splats  # noqa: E402
+from animus3d_train.cameras import (  # noqa: E402
     NormalizeTransform,
     OrbitCameraConfig,
     evaluation_orbit,
@@ -22,7 +24,7 @@ from animus3d_train.cameras import (
     orbit_cameras,
     sample_orbit,
 )
-from animus3d_train.render import Cameras
+from animus3d_train.render import Cameras  # noqa: E402
 
 
 def _project(cams: Cameras, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

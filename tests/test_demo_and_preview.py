@@ -7,18 +7,20 @@ import argparse
 
 import numpy as np
 import pytest
-from PIL import Image
 
-import animus3d_io
-from animus3d_io.asset import Metadata, SplatAsset
-from animus3d_io.cli.main import main
-from animus3d_io.motion import BakedMotion
-from animus3d_train.cli import demo
-from animus3d_train.cli.preview import render_asset_frames
-from animus3d_train.config import RunConfig
-from animus3d_train.media import label_rows, mp4_available
+pytest.importorskip("torch")
+Image = pytest.importorskip("PIL.Image")
 
-from ._trainer_scenes import post_and_arm, tiny_config
+import animus3d_io  # noqa: E402
+from animus3d_io.asset import Metadata, SplatAsset  # noqa: E402
+from animus3d_io.cli.main import main  # noqa: E402
+from animus3d_io.motion import BakedMotion  # noqa: E402
+from animus3d_train.cli import demo  # noqa: E402
+from animus3d_train.cli.preview import render_asset_frames  # noqa: E402
+from animus3d_train.config import RunConfig  # noqa: E402
+from animus3d_train.media import label_rows, mp4_available  # noqa: E402
+
+from ._trainer_scenes import post_and_arm, tiny_config  # noqa: E402
 
 FPS = 10.0
 

@@ -6,13 +6,14 @@ from __future__ import annotations
 import math
 
 import pytest
-import torch
 
-from animus3d_io.field import GridConfig, MLPConfig, MotionFieldConfig
-from animus3d_train.motion_field import TorchMotionField
-from animus3d_train.regularizers import ARAPRegularizer, kabsch_rotations, knn_indices, tv_3d
-from animus3d_train.render import SplatTensors
-from animus3d_train.trainer import deform
+torch = pytest.importorskip("torch")
+
+from animus3d_io.field import GridConfig, MLPConfig, MotionFieldConfig  # noqa: E402
+from animus3d_train.motion_field import TorchMotionField  # noqa: E402
+from animus3d_train.regularizers import ARAPRegularizer, kabsch_rotations, knn_indices, tv_3d  # noqa: E402
+from animus3d_train.render import SplatTensors  # noqa: E402
+from animus3d_train.trainer import deform  # noqa: E402
 
 
 def _random_rotation(g: torch.Generator) -> torch.Tensor:

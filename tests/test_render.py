@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
-from animus3d_io.quaternions import quat_to_matrix
-from animus3d_train.cameras import OrbitCameraConfig, orbit_cameras
-from animus3d_train.render import (
+torch = pytest.importorskip("torch")
+
+from animus3d_io.quaternions import quat_to_matrix  # noqa: E402
+from animus3d_train.cameras import OrbitCameraConfig, orbit_cameras  # noqa: E402
+from animus3d_train.render import (  # noqa: E402
     BackendUnavailableError,
     Cameras,
     ReferenceRasterConfig,
@@ -19,7 +20,7 @@ from animus3d_train.render import (
     sh_basis,
     sh_to_color,
 )
-from animus3d_train.render.torch_ref import project
+from animus3d_train.render.torch_ref import project  # noqa: E402
 
 F64 = torch.float64
 

@@ -8,14 +8,15 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
-import animus3d_io
-from animus3d_train.checkpoint import find_checkpoint
-from animus3d_train.config import RunConfig
-from animus3d_train.trainer import Trainer, save_outputs
+torch = pytest.importorskip("torch")
 
-from ._trainer_scenes import post_and_arm, tiny_config
+import animus3d_io  # noqa: E402
+from animus3d_train.checkpoint import find_checkpoint  # noqa: E402
+from animus3d_train.config import RunConfig  # noqa: E402
+from animus3d_train.trainer import Trainer, save_outputs  # noqa: E402
+
+from ._trainer_scenes import post_and_arm, tiny_config  # noqa: E402
 
 
 def _format_available(module: str) -> str | None:

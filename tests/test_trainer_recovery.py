@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import pytest
 
-from animus3d_train import guidance
-from animus3d_train.trainer import Trainer
+pytest.importorskip("torch")
 
-from ._trainer_scenes import post_and_arm, tiny_config
+from animus3d_train import guidance  # noqa: E402
+from animus3d_train.trainer import Trainer  # noqa: E402
+
+from ._trainer_scenes import post_and_arm, tiny_config  # noqa: E402
 
 RECOVERY_BOUND = 0.25
 """Stated bound: after 100 steps the mean distance of the moved splats to their ground-truth

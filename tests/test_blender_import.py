@@ -1,18 +1,32 @@
-"""Our USD and glTF files imported into real Blender (``bpy``), frame by frame.
+"""Our USD and glTF files imported into real Blender (``bpy``) 4.5 and 5.3, frame by frame.
 
 Blender-as-a-module cannot live in the project environment (PyPI ``bpy`` 4.5 needs its own
-CPython 3.11 venv and is ~400 MB), so these tests run ``tools/blender/check_blender_import.py``
-through the Python named by ``ANIMUS3D_BPY_PYTHON`` and check its JSON report::
+CPython 3.11 venv, ``bpy`` 5.3 a CPython 3.13 one, ~400 MB each), so these tests run
+``tools/blender/check_blender_import.py`` through the Pythons named by ``ANIMUS3D_BPY_PYTHON``
+(Blender 4.5) and ``ANIMUS3D_BPY53_PYTHON`` (Blender 5.3) and check its JSON report::
 
-    python3.11 -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.5.15
-    ANIMUS3D_BPY_PYTHON=/tmp/bpyenv/bin/python python -m pytest tests/test_blender_import.py -q
+    python3.11 -m venv .venv-bpy && .venv-bpy/bin/pip install bpy==4.5.15
+    python3.13 -m venv .venv-bpy53 && .venv-bpy53/bin/pip install bpy==5.3.1
+    ANIMUS3D_BPY_PYTHON=.venv-bpy/bin/python ANIMUS3D_BPY53_PYTHON=.venv-bpy53/bin/python \\
+        python -m pytest tests/test_blender_import.py -q
 
-Without the variable every test is skipped (CI does not install Blender). See docs/blender.md.
+Without a variable that version's tests are skipped, saying why. See docs/blender.md.
+
+What the two versions do with the same files:
+
+- Blender 4.5 knows no splats: through the stage's ``fallbackPrimTypes`` it reads the
+  ``ParticleField3DGaussianSplat`` prim as the animated ``Points`` prim it references.
+- Blender 5.3 imports the splat prim as a ``GAUSSIAN_SPLAT`` point cloud, once (the referenced
+  ``FallbackPoints`` is invisible), and the default (flipbook) glb as one splat object per frame;
+  a morph-target glb makes its importer raise.
+- Both show USD time code c at frame c at the scene's 24 fps, whatever ``timeCodesPerSecond`` says,
+  so our codes are in 1/24 s and the asset plays at its own speed.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 from pathlib import Path
@@ -24,23 +38,29 @@ import pytest
 import animus3d_io as a3
 from animus3d_io.asset import Metadata, SplatAsset
 from animus3d_io.formats.usd.geometry import display_colors, widths_from_scales
+from animus3d_io.formats.usd.layout import TIME_CODES_PER_SECOND
 from animus3d_io.motion import BakedMotion
 from animus3d_io.samples import figure_splats
 from animus3d_io.transforms import convert_frame
 
-BPY_PYTHON = os.environ.get("ANIMUS3D_BPY_PYTHON")
 SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "blender" / "check_blender_import.py"
-pytestmark = pytest.mark.skipif(
-    not BPY_PYTHON,
-    reason="ANIMUS3D_BPY_PYTHON is not set: point it at a Python with Blender's bpy module "
-    "(python3.11 -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.5.15)",
-)
+BLENDERS = {
+    "4.5": ("ANIMUS3D_BPY_PYTHON", "python3.11 -m venv .venv-bpy && .venv-bpy/bin/pip install bpy==4.5.15"),
+    "5.3": ("ANIMUS3D_BPY53_PYTHON", "/root/.pyenv/versions/3.13.0/bin/python3.13 -m venv .venv-bpy53 && "
+            ".venv-bpy53/bin/pip install bpy==5.3.1"),
+}
+"""Blender version → (environment variable naming its Python with ``bpy``, how to make one)."""
 
 FRAMES = 8
+N = 232
 POSITION_TOL = 1e-5
 """World positions: Blender evaluates in float32 (USD's Y-up → Z-up rotation matrix is not exact)."""
+COVARIANCE_TOL = 1e-5
+"""Splat covariances R·diag(σ²)·Rᵀ in the world, relative to the largest entry (float32 rotations)."""
 COLOR_8BIT_TOL = 1.0 / 255 + 2e-3
 """glTF COLOR_0 is 8-bit; Blender stores it as a byte colour (sRGB-encoded), re-rounding once more."""
+FPS = (24.0, 10.0)
+"""24: time codes are the frame indices; 10: frame k at code 2.4·k, between Blender frames."""
 
 FILES = {
     "fig.usda": {},
@@ -48,10 +68,19 @@ FILES = {
     "fig.usdz": {},
     "fig_zup.usdc": {"up_axis": "Z"},
     "fig_nofallback.usda": {"fallback": False},
+    "fig_proxy.usda": {"fallback_purpose": "proxy"},
+    "fig_guide.usda": {"fallback_purpose": "guide"},
+    "fig_render.usda": {"fallback_purpose": "render"},
+    "fig_default.glb": {},
+    "fig_flipbook.glb": {"animation": "flipbook"},
     "fig_morph.glb": {"animation": "morph"},
     "fig_morph_embedded.gltf": {"animation": "morph", "buffer": "embedded"},
-    "fig_flipbook.glb": {"animation": "flipbook"},
 }
+USD_FILES = ["fig.usda", "fig.usdc", "fig.usdz", "fig_zup.usdc"]
+FLIPBOOK_FILES = ["fig_default.glb", "fig_flipbook.glb"]
+MORPH_FILES = ["fig_morph.glb", "fig_morph_embedded.gltf"]
+MORPH_ERROR = "'PointCloud' object has no attribute 'shape_keys'"
+"""What io_scene_gltf2 5.3.43 raises on a POINTS primitive with morph targets (set_morph_weights)."""
 
 
 def _asset(fps: float) -> SplatAsset:
@@ -67,7 +96,16 @@ def _asset(fps: float) -> SplatAsset:
     return SplatAsset(s, motion, Metadata(name="figure", fps=fps))
 
 
-def _run_blender(folder: Path, fps: float) -> dict[str, dict[str, Any]]:
+def _python(version: str) -> str:
+    variable, install = BLENDERS[version]
+    python = os.environ.get(variable)
+    if not python:
+        pytest.skip(f"{variable} is not set: point it at a Python with Blender {version}'s bpy module ({install})")
+    return python
+
+
+def _run_blender(version: str, folder: Path, fps: float) -> dict[str, dict[str, Any]]:
+    python = _python(version)
     asset = _asset(fps)
     for name, options in FILES.items():
         a3.save(asset, folder / name, **options)
@@ -79,71 +117,114 @@ def _run_blender(folder: Path, fps: float) -> dict[str, dict[str, Any]]:
         times=baked.times,
         positions=np.stack([baked.frame(k, blender.splats).means for k in range(FRAMES)]),
         fps=fps,
+        time_codes_per_second=TIME_CODES_PER_SECOND,
         colors=display_colors(asset.splats.sh[:, 0, :], asset.metadata.color_space),
         radii=widths_from_scales(asset.splats.scales) / 2.0,
+        opacities=asset.splats.opacities,
+        quats=blender.splats.quats,
+        scales=blender.splats.scales,
     )
     files = [str(folder / name) for name in FILES]
-    cmd = [BPY_PYTHON, str(SCRIPT), *files, "--expect", str(folder / "expected.npz"), "--render", str(folder / "png")]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    cmd = [python, str(SCRIPT), *files, "--expect", str(folder / "expected.npz"), "--render", str(folder / "png")]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
     if done.returncode != 0:
         pytest.fail(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-4000:]}")
     report = json.loads(done.stdout)
-    assert report["blender"].startswith("4.5"), report["blender"]
+    assert report["blender"].startswith(version), report["blender"]
     return {Path(r["file"]).name: r for r in report["files"]}
 
 
-@pytest.fixture(scope="module", params=[24.0, 10.0], ids=["24fps", "10fps"])
-def reports(request, tmp_path_factory) -> tuple[float, dict[str, dict[str, Any]]]:
+@pytest.fixture(scope="module", params=FPS, ids=[f"{f:g}fps" for f in FPS])
+def blender45(request, tmp_path_factory) -> tuple[float, dict[str, dict[str, Any]]]:
     fps = request.param
-    return fps, _run_blender(tmp_path_factory.mktemp(f"blender{fps:g}"), fps)
+    return fps, _run_blender("4.5", tmp_path_factory.mktemp(f"blender45_{fps:g}"), fps)
+
+
+@pytest.fixture(scope="module", params=FPS, ids=[f"{f:g}fps" for f in FPS])
+def blender53(request, tmp_path_factory) -> tuple[float, dict[str, dict[str, Any]]]:
+    fps = request.param
+    return fps, _run_blender("5.3", tmp_path_factory.mktemp(f"blender53_{fps:g}"), fps)
 
 
 def _objects(report: dict[str, Any], kind: str) -> list[dict[str, Any]]:
     return [o for o in report["objects"] if o["type"] == kind]
 
 
-@pytest.mark.parametrize("name", ["fig.usda", "fig.usdc", "fig.usdz", "fig_zup.usdc"])
-def test_usd_fallback_points_animate_with_our_positions(reports, name: str) -> None:
-    fps, by_name = reports
+def _usd_last_frame(fps: float) -> int:
+    """The stage's endTimeCode: the last frame's code (FRAMES − 1)·24/fps, rounded up to a whole frame."""
+    return math.ceil((FRAMES - 1) * TIME_CODES_PER_SECOND / fps - 1e-9)
+
+
+def _check_usd_timing(r: dict[str, Any], fps: float, shown: list[str]) -> None:
+    """The asset's speed and frames: frame k at Blender frame times[k]·24, played at 24 fps, the range
+    over every frame, and each integer frame in between showing USD's linear interpolation."""
+    assert (r["scene"]["frame_start"], r["scene"]["frame_end"]) == (0, _usd_last_frame(fps))
+    assert r["scene"]["fps"] == 24.0
+    cmp = r["comparison"]
+    assert cmp["playback_speed"] == pytest.approx(1.0)  # Blender plays 24 frames = 24 codes = 1 s
+    np.testing.assert_allclose([f["blender_frame"] for f in cmp["frames"]],
+                               np.arange(FRAMES) * TIME_CODES_PER_SECOND / fps, rtol=0, atol=1e-9)
+    assert all(f["displayed"] == shown and f["count"] == N for f in cmp["frames"])
+    assert cmp["max_abs_error"] < POSITION_TOL, cmp["frames"]
+    blender = convert_frame(_asset(fps), "RFU")
+    baked = blender.baked_motion()
+    for s in r["sampled_frames"]:
+        want = baked.sample(s["blender_frame"] / TIME_CODES_PER_SECOND, blender.splats).means.mean(axis=0)
+        np.testing.assert_allclose(s["centroid"], want, rtol=0, atol=POSITION_TOL, err_msg=str(s["blender_frame"]))
+    assert r["animates"]
+
+
+# Blender 4.5 ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", USD_FILES)
+def test_blender45_reads_the_splat_prim_as_animated_points_at_the_asset_speed(blender45, name: str) -> None:
+    fps, by_name = blender45
     r = by_name[name]
     assert r["result"] == ["FINISHED"] and r["error"] is None
     assert r["warnings"] == []
-    # The ParticleField prim is dropped without a word; the Points fallback is the only object.
-    assert [o["name"] for o in r["objects"]] == ["FallbackPoints"]
+    # 4.5 knows no ParticleField: the stage's fallbackPrimTypes make the Splats prim a Points prim,
+    # whose points, widths and display primvars come from the (invisible) FallbackPoints it references.
+    assert [o["name"] for o in r["objects"]] == ["Splats"]
     (points,) = _objects(r, "POINTCLOUD")
-    assert points["points"] == 232 and points["modifiers"] == ["MESH_SEQUENCE_CACHE"]
-    assert points["cache"]["object_path"] == "/figure/FallbackPoints"
+    assert points["points"] == N and points["modifiers"] == ["MESH_SEQUENCE_CACHE"]
+    assert points["cache"]["object_path"] == "/figure/Splats"
     assert {"displayColor", "displayOpacity", "radius"} <= set(points["attributes"])
-    # The importer sets the frame range to the time codes, 1:1, and keeps the scene's 24 fps.
-    assert (r["scene"]["frame_start"], r["scene"]["frame_end"]) == (0, FRAMES - 1)
-    assert r["scene"]["fps"] == 24.0
+    _check_usd_timing(r, fps, ["Splats"])
     cmp = r["comparison"]
-    assert cmp["playback_speed"] == pytest.approx(24.0 / fps)
-    assert [f["blender_frame"] for f in cmp["frames"]] == list(range(FRAMES))
-    assert all(f["displayed"] == ["FallbackPoints"] and f["count"] == 232 for f in cmp["frames"])
-    assert cmp["max_abs_error"] < POSITION_TOL, cmp["frames"]
     assert cmp["colors_max_abs_error"] < 1e-6
     assert cmp["radii_max_abs_error"] < 1e-7
-    assert r["animates"]
+    assert cmp["opacities_max_abs_error"] < 1e-7
+    assert cmp["covariances_max_rel_error"] is None  # points: no orientation, no anisotropy
     assert r["render"]["covered_fraction"] > 0.0  # a point cloud renders as spheres
 
 
-def test_usd_without_fallback_imports_no_geometry(reports) -> None:
-    _, by_name = reports
-    r = by_name["fig_nofallback.usda"]
+@pytest.mark.parametrize("name", ["fig_nofallback.usda", "fig_proxy.usda", "fig_guide.usda"])
+def test_blender45_without_a_default_purpose_fallback_imports_no_geometry(blender45, name: str) -> None:
+    """No fallback, or one of purpose proxy or guide (which the importer skips unless told): only an Empty."""
+    _, by_name = blender45
+    r = by_name[name]
     assert r["result"] == ["FINISHED"] and r["warnings"] == []
     assert [(o["name"], o["type"]) for o in r["objects"]] == [("figure", "EMPTY")]
     assert r["comparison"]["max_abs_error"] is None
     assert all(f["count"] == 0 for f in r["comparison"]["frames"])
 
 
-@pytest.mark.parametrize("name", ["fig_morph.glb", "fig_morph_embedded.gltf"])
-def test_gltf_morph_targets_become_animated_shape_keys(reports, name: str) -> None:
-    fps, by_name = reports
+def test_blender45_imports_a_render_purpose_fallback(blender45) -> None:
+    """``fallback_purpose="render"`` writes a visible Points prim beside the splats, which 4.5 plays."""
+    fps, by_name = blender45
+    r = by_name["fig_render.usda"]
+    assert r["result"] == ["FINISHED"] and r["warnings"] == []
+    assert [o["name"] for o in r["objects"]] == ["FallbackPoints"]
+    _check_usd_timing(r, fps, ["FallbackPoints"])
+
+
+@pytest.mark.parametrize("name", MORPH_FILES)
+def test_blender45_gltf_morph_targets_become_animated_shape_keys(blender45, name: str) -> None:
+    fps, by_name = blender45
     r = by_name[name]
     assert r["result"] == ["FINISHED"] and r["error"] is None and r["warnings"] == []
     (mesh,) = _objects(r, "MESH")
-    assert (mesh["points"], mesh["edges"], mesh["faces"]) == (232, 0, 0)  # loose vertices only
+    assert (mesh["points"], mesh["edges"], mesh["faces"]) == (N, 0, 0)  # loose vertices only
     assert mesh["shape_keys"] == ["Basis", *[f"frame_{k:04d}" for k in range(FRAMES)]]
     curves = mesh["shape_key_animation"]
     assert [c["data_path"] for c in curves] == [f'key_blocks["frame_{k:04d}"].value' for k in range(FRAMES)]
@@ -159,19 +240,112 @@ def test_gltf_morph_targets_become_animated_shape_keys(reports, name: str) -> No
     assert r["render"]["covered_fraction"] == 0.0  # loose vertices do not render
 
 
-def test_gltf_flipbook_shows_one_frame_node_at_a_time(reports) -> None:
-    _, by_name = reports
-    r = by_name["fig_flipbook.glb"]
-    assert r["result"] == ["FINISHED"] and r["warnings"] == []
+@pytest.mark.parametrize("name", FLIPBOOK_FILES)
+def test_blender45_gltf_flipbook_shows_one_frame_node_at_a_time(blender45, name: str) -> None:
+    """The default glb (a flipbook) imports and plays in 4.5 too."""
+    _, by_name = blender45
+    r = by_name[name]
+    assert r["result"] == ["FINISHED"] and r["error"] is None and r["warnings"] == []
     meshes = _objects(r, "MESH")
     assert [m["name"] for m in meshes] == [f"frame_{k:04d}" for k in range(FRAMES)]
-    assert all(m["parent"] == "figure" and m["points"] == 232 for m in meshes)
+    assert all(m["parent"] == "figure" and m["points"] == N for m in meshes)
     for m in meshes:
         assert {c["data_path"] for c in m["object_animation"]} == {"scale"}
         assert {i for c in m["object_animation"] for i in c["interpolation"]} == {"CONSTANT"}
+    assert (r["scene"]["frame_start"], r["scene"]["frame_end"]) == (1, 250)
     cmp = r["comparison"]
+    assert cmp["playback_speed"] == 1.0
     assert [f["displayed"] for f in cmp["frames"]] == [[f"frame_{k:04d}"] for k in range(FRAMES)]
     assert cmp["max_abs_error"] < POSITION_TOL, cmp["frames"]
+    assert cmp["colors_max_abs_error"] < COLOR_8BIT_TOL
     # Between keys the previous frame stays on (STEP), never two at once.
     assert all(len(s["displayed"]) == 1 for s in r["sampled_frames"])
     assert r["animates"]
+
+
+# Blender 5.3 ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", USD_FILES)
+def test_blender53_shows_the_splats_once_at_the_asset_speed(blender53, name: str) -> None:
+    fps, by_name = blender53
+    r = by_name[name]
+    assert r["result"] == ["FINISHED"] and r["error"] is None
+    assert r["warnings"] == []
+    # One object: the splats (the root Xform merged into it). The FallbackPoints prim is invisible,
+    # so 5.3 does not import it as a second point cloud drawn on top of the splats.
+    assert [o["name"] for o in r["objects"]] == ["Splats"]
+    (splats,) = _objects(r, "POINTCLOUD")
+    assert splats["pointcloud_type"] == "GAUSSIAN_SPLAT"
+    assert splats["points"] == N and splats["modifiers"] == ["MESH_SEQUENCE_CACHE"]
+    assert splats["cache"]["object_path"] == "/figure/Splats"
+    assert {"position", "rotation", "scale", "radiance:base"} <= set(splats["attributes"])
+    _check_usd_timing(r, fps, ["Splats"])
+    cmp = r["comparison"]
+    assert cmp["covariances_max_rel_error"] < COVARIANCE_TOL  # orientations and σ as in the asset
+    assert cmp["opacities_max_abs_error"] < 1e-7
+    assert r["render"]["covered_fraction"] > 0.0  # Cycles renders the splats
+
+
+def test_blender53_without_fallback_imports_the_same_splats(blender53) -> None:
+    fps, by_name = blender53
+    r = by_name["fig_nofallback.usda"]
+    assert r["result"] == ["FINISHED"] and r["warnings"] == []
+    assert [(o["name"], o["type"], o["pointcloud_type"]) for o in r["objects"]] == [
+        ("Splats", "POINTCLOUD", "GAUSSIAN_SPLAT")]
+    _check_usd_timing(r, fps, ["Splats"])
+
+
+@pytest.mark.parametrize("name", ["fig_proxy.usda", "fig_guide.usda"])
+def test_blender53_skips_a_proxy_or_guide_purpose_fallback(blender53, name: str) -> None:
+    """``fallback_purpose="proxy"``/``"guide"`` write a visible Points prim that importers skip by default."""
+    fps, by_name = blender53
+    r = by_name[name]
+    assert r["result"] == ["FINISHED"] and r["warnings"] == []
+    assert [(o["name"], o["pointcloud_type"]) for o in r["objects"]] == [("Splats", "GAUSSIAN_SPLAT")]
+    _check_usd_timing(r, fps, ["Splats"])
+
+
+def test_blender53_shows_a_render_purpose_fallback_on_top_of_the_splats(blender53) -> None:
+    """Only the default purpose hides the fallback from 5.3: a render-purpose one is imported too."""
+    _, by_name = blender53
+    r = by_name["fig_render.usda"]
+    assert r["result"] == ["FINISHED"] and r["warnings"] == []
+    assert [(o["name"], o["pointcloud_type"]) for o in _objects(r, "POINTCLOUD")] == [
+        ("FallbackPoints", "POINTS"), ("Splats", "GAUSSIAN_SPLAT")]
+    assert all(f["displayed"] == ["FallbackPoints", "Splats"] for f in r["comparison"]["frames"])
+
+
+@pytest.mark.parametrize("name", FLIPBOOK_FILES)
+def test_blender53_default_glb_imports_as_one_splat_object_per_frame(blender53, name: str) -> None:
+    _, by_name = blender53
+    r = by_name[name]
+    assert r["result"] == ["FINISHED"] and r["error"] is None and r["warnings"] == []
+    clouds = _objects(r, "POINTCLOUD")
+    assert [c["name"] for c in clouds] == [f"frame_{k:04d}" for k in range(FRAMES)]
+    assert all(c["pointcloud_type"] == "GAUSSIAN_SPLAT" and c["parent"] == "figure" and c["points"] == N
+               for c in clouds)
+    for c in clouds:
+        assert {a["data_path"] for a in c["object_animation"]} == {"scale"}
+        assert {i for a in c["object_animation"] for i in a["interpolation"]} == {"CONSTANT"}
+    assert (r["scene"]["frame_start"], r["scene"]["frame_end"]) == (1, 250)  # the importer sets no range
+    cmp = r["comparison"]
+    assert cmp["playback_speed"] == 1.0  # glTF seconds × the scene's fps
+    assert [f["displayed"] for f in cmp["frames"]] == [[f"frame_{k:04d}"] for k in range(FRAMES)]
+    assert cmp["max_abs_error"] < POSITION_TOL, cmp["frames"]
+    assert cmp["covariances_max_rel_error"] < COVARIANCE_TOL
+    assert cmp["opacities_max_abs_error"] < 1e-7
+    assert cmp["colors_max_abs_error"] < COLOR_8BIT_TOL  # COLOR_0, kept as a byte colour attribute
+    assert all(len(s["displayed"]) == 1 for s in r["sampled_frames"])
+    assert r["animates"]
+    assert r["render"]["covered_fraction"] > 0.0
+
+
+@pytest.mark.parametrize("name", MORPH_FILES)
+def test_blender53_cannot_import_morph_targets_on_splats(blender53, name: str) -> None:
+    """A known bug of io_scene_gltf2 5.3.43, not ours: it makes a splat point cloud and then sets
+    shape-key weights on it. If this starts passing the import, update docs/blender.md."""
+    _, by_name = blender53
+    r = by_name[name]
+    assert r["result"] == ["CANCELLED"] and MORPH_ERROR in r["error"]
+    assert [(o["name"], o["pointcloud_type"]) for o in _objects(r, "POINTCLOUD")] == [("figure", "GAUSSIAN_SPLAT")]
+    assert not r["animates"]

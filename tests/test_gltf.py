@@ -109,7 +109,7 @@ def test_pygltflib_reads_our_glb(tmp_path: Path) -> None:
     """An independent reader sees one POINTS primitive with the extension, linear COLOR_0 and our data."""
     asset = make_asset(2, n=11, frames=3)
     out = tmp_path / "p.glb"
-    animus3d_io.save(asset, out)
+    animus3d_io.save(asset, out, animation="morph")
     g = pygltflib.GLTF2().load(str(out))
     blob = g.binary_blob()
     assert g.extensionsUsed == ["KHR_gaussian_splatting", "ANIMUS3D_splat_asset"]
@@ -144,7 +144,7 @@ def test_morph_blend_between_frames_is_a_renormalised_lerp(tmp_path: Path) -> No
     """What a glTF client does between keys (weights 1−u, u) equals nlerp of the two frames."""
     asset = make_asset(3, frames=2, frame="RUB")
     out = tmp_path / "m.glb"
-    animus3d_io.save(asset, out)
+    animus3d_io.save(asset, out, animation="morph")
     g = pygltflib.GLTF2().load(str(out))
     blob = g.binary_blob()
     prim = g.meshes[0].primitives[0]
@@ -193,7 +193,7 @@ def test_quantization_tolerances(tmp_path: Path, opts: dict, quat_tol: float, un
     asset = make_asset(5, n=40, frames=2)
     asset = asset.replace(splats=asset.splats.replace(scales=asset.splats.scales * 0.9))
     out = tmp_path / "q.glb"
-    animus3d_io.save(asset, out, **opts)
+    animus3d_io.save(asset, out, animation="morph", **opts)  # the tolerances of morph frames (float deltas)
     back = animus3d_io.load(out, frame="source")
     assert_round_trip(back, asset, quat_tol=quat_tol, unit_tol=unit_tol)
     assert gltf.validate_file(out) == []
@@ -239,7 +239,7 @@ def test_sniff_tells_gltf_json_from_a_manifest(tmp_path: Path) -> None:
 def _foreign(tmp_path: Path, asset: SplatAsset, node_patch: dict | None = None, doc_patch: dict | None = None) -> Path:
     """Our file with the vendor extension removed (what another tool would write), patched."""
     src = tmp_path / "src.gltf"
-    animus3d_io.save(asset, src, buffer="embedded")
+    animus3d_io.save(asset, src, buffer="embedded", animation="morph")
     doc = json.loads(src.read_text())
     doc.pop("extensions")
     doc["extensionsUsed"] = ["KHR_gaussian_splatting"]

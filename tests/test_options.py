@@ -40,8 +40,8 @@ VALID = {
                         "fallback_purpose (default|proxy|guide|render, default default), root_name (str|none, "
                         "default none)"),
     ("usd", "reader"): ("valid USD reader options: prim_path (str|none, default none), bake_xform (bool, "
-                        "default false)"),
-    ("gltf", "writer"): ("valid glTF writer options: animation (morph|flipbook, default morph), rotation "
+                        "default false), isolate (bool, default false)"),
+    ("gltf", "writer"): ("valid glTF writer options: animation (morph|flipbook, default flipbook), rotation "
                          "(float|short|byte, default float), scale (float|ushort|ubyte, default float), opacity "
                          "(float|ushort|ubyte, default float), sh_degree (int|none, default none), buffer "
                          "(external|embedded, default external), color_fallback (bool, default true)"),
@@ -278,7 +278,7 @@ def test_convert_help_lists_writer_options(capsys):
         main(["convert", "--help"])
     out = capsys.readouterr().out
     assert "-o OUTPUT, --output OUTPUT" in out and "--option KEY=VALUE" in out
-    assert "ply: ascii (bool, default false)" in out and "animation (morph|flipbook, default morph)" in out
+    assert "ply: ascii (bool, default false)" in out and "animation (morph|flipbook, default flipbook)" in out
 
 
 # --------------------------------------------------------------------------- animus3d formats

@@ -109,7 +109,7 @@ def check_points_primitive(obj: dict) -> None:
 def test_three_plays_morph_targets_as_moving_points(tmp_path: Path, frame: str) -> None:
     asset = moving_asset(frame)
     path = tmp_path / "m.glb"
-    animus3d_io.save(asset, path)
+    animus3d_io.save(asset, path, animation="morph")
     keys, mids = sample_times()
     times = keys + mids
     want = expected_positions(asset, times, hold=False)
@@ -170,8 +170,8 @@ def test_three_gaussian_splat_plugin_drops_morph_animation(tmp_path: Path) -> No
     asset = moving_asset("RUB")
     keys, _ = sample_times()
     morph, flip = tmp_path / "m.glb", tmp_path / "f.glb"
-    animus3d_io.save(asset, morph)
-    animus3d_io.save(asset, flip, animation="flipbook")
+    animus3d_io.save(asset, morph, animation="morph")
+    animus3d_io.save(asset, flip)  # the default
 
     report, got = three_play(morph, keys, plugin=True)
     assert report["objects"] == {"Group": 1, "GaussianSplat": 1}

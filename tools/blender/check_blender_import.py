@@ -1,9 +1,11 @@
 """Import splat files into real Blender (``bpy``) and report what Blender makes of them, as JSON.
 
-Run with a Python that has Blender as a module (PyPI ``bpy`` 4.5.x needs CPython 3.11), not with
-the animus3d environment (this script imports only ``bpy`` and ``numpy``)::
+Run with a Python that has Blender as a module (PyPI ``bpy`` 4.5.x needs CPython 3.11, ``bpy``
+5.3.x CPython 3.13), not with the animus3d environment (this script imports only ``bpy`` and
+``numpy``)::
 
     python3.11 -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.5.15
+    python3.13 -m venv /tmp/bpy53 && /tmp/bpy53/bin/pip install bpy==5.3.1
     /tmp/bpyenv/bin/python tools/blender/check_blender_import.py walk.usdc walk.glb \
         [--expect walk.expected.npz] [--frames 0:7] [--dump-dir DIR]
 
@@ -11,16 +13,23 @@ For every file the scene is reset to Blender's empty factory settings, the file 
 the default options of ``bpy.ops.wm.usd_import`` or ``bpy.ops.import_scene.gltf``, and the report
 lists the operator result, the lines Blender printed while importing (warnings included), the
 scene's fps and frame range, every object that was created (type, parent, point count, modifiers,
-shape keys, animation curves, attributes) and, for every integer frame of the animated range, the
+shape keys, animation curves, attributes; a point cloud's ``pointcloud_type``, which Blender 5.3
+sets to ``GAUSSIAN_SPLAT`` for splats) and, for every integer frame of the animated range, the
 objects that are displayed (non-degenerate world matrix) with their world-space point count and
 centroid.
 
 ``--expect`` names an ``.npz`` with ``times`` ``[T]`` (seconds), ``positions`` ``[T, N, 3]``
-(world space, Blender's Z-up frame: x right, y forward, z up) and ``fps`` (the asset's frame rate,
-which our USD writer uses as ``timeCodesPerSecond``). Frame k is then looked up at the Blender frame
-where the importer puts time ``times[k]`` (USD: the time code ``times[k]·fps``, as Blender maps USD
-time codes 1:1 to frames; glTF: ``times[k]`` × the scene's fps) — a sub-frame when that is not an
-integer — and the displayed points are compared index by index with ``positions[k]``.
+(world space, Blender's Z-up frame: x right, y forward, z up), ``fps`` (the asset's frame rate) and
+optionally ``time_codes_per_second`` (of the USD files; default ``fps``). Frame k is then looked up
+at the Blender frame where the importer puts time ``times[k]`` (USD: the time code
+``times[k]·time_codes_per_second``, as Blender maps USD time codes 1:1 to frames; glTF:
+``times[k]`` × the scene's fps) — a sub-frame when that is not an integer — and the displayed points
+are compared index by index with ``positions[k]``. Optional ``colors`` ``[N, 3]`` (linear),
+``radii`` ``[N]`` (the fallback's σ̄) and ``opacities`` ``[N]`` are compared with the displayed
+objects' point attributes at the first frame, and ``quats`` ``[N, 4]`` (w, x, y, z, in the same
+world frame) with ``scales`` ``[N, 3]`` (σ) with the splats' world covariances R·diag(σ²)·Rᵀ, from
+the ``rotation`` and ``scale`` attributes that Blender 5.3 gives splats (relative to the largest
+expected entry).
 
 ``--frames=A:B`` overrides the sampled range (write it with ``=`` when A is negative).
 ``--render DIR`` also renders the first sampled frame with Cycles (CPU, 96×96, one sample) and
@@ -135,6 +144,7 @@ def describe_object(obj: Any) -> dict[str, Any]:
         info["faces"] = len(data.polygons)
     elif obj.type == "POINTCLOUD":
         info["points"] = len(data.points)
+        info["pointcloud_type"] = getattr(data, "type", None)  # Blender ≥ 5.3: GAUSSIAN_SPLAT for splats
     if data is not None and hasattr(data, "attributes"):
         info["attributes"] = sorted(a.name for a in data.attributes if not a.name.startswith("."))
     keys = getattr(data, "shape_keys", None) if data is not None else None
@@ -185,7 +195,7 @@ def point_attribute(obj: Any, depsgraph: Any, names: tuple[str, ...]) -> np.ndar
         if attr is None or attr.domain != "POINT":
             continue
         prop, width = {"FLOAT": ("value", 1), "FLOAT_COLOR": ("color", 4), "BYTE_COLOR": ("color", 4),
-                       "FLOAT_VECTOR": ("vector", 3)}.get(attr.data_type, (None, 0))
+                       "FLOAT_VECTOR": ("vector", 3), "FLOAT4": ("vector", 4)}.get(attr.data_type, (None, 0))
         if prop is None:
             continue
         out = np.empty(len(attr.data) * width, np.float32)
@@ -235,11 +245,14 @@ def animated_range(objects: list[Any], imported_range: bool) -> tuple[int, int] 
 
 
 def compare_attributes(expect: dict[str, np.ndarray], shown: list[Any]) -> dict[str, Any]:
-    """Compare the expected ``colors`` ``[N, 3]`` (linear) and ``radii`` ``[N]`` (when given) with the
-    displayed objects' point attributes at the current frame."""
+    """Compare the expected ``colors`` ``[N, 3]`` (linear), ``radii`` ``[N]``, ``scales`` ``[N, 3]`` and
+    ``opacities`` ``[N]`` (each when given) with the displayed objects' point attributes at the
+    current frame. Blender 5.3 splats keep σ in ``scale`` and (DC, α) in ``radiance:base``."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
     out: dict[str, Any] = {}
-    for key, attr_names, cols in (("colors", ("displayColor", "Color", "Col"), 3), ("radii", ("radius",), 1)):
+    checks = (("colors", ("displayColor", "Color", "Col", "COLOR_0"), 0, 3), ("radii", ("radius",), 0, 1),
+              ("opacities", ("displayOpacity", "radiance:base"), None, 1))
+    for key, attr_names, first, cols in checks:
         if key not in expect:
             continue
         values = [point_attribute(o, depsgraph, attr_names) for o in shown]
@@ -247,14 +260,66 @@ def compare_attributes(expect: dict[str, np.ndarray], shown: list[Any]) -> dict[
             out[f"{key}_max_abs_error"] = None
             out[f"{key}_problem"] = f"no point attribute named {' or '.join(attr_names)} on {[o.name for o in shown]}"
             continue
-        got = np.concatenate(values)[:, :cols]
+        # opacity: the last component (displayOpacity has one, radiance:base is DC then α)
+        got = np.concatenate([v[:, -1:] if first is None else v[:, first:first + cols] for v in values])
         want = np.asarray(expect[key], np.float64).reshape(-1, cols)
         if got.shape != want.shape:
             out[f"{key}_max_abs_error"] = None
             out[f"{key}_problem"] = f"{got.shape[0]} values, expected {want.shape[0]}"
         else:
             out[f"{key}_max_abs_error"] = float(np.abs(got - want).max()) if got.size else 0.0
+    if "quats" in expect and "scales" in expect:
+        out.update(compare_covariances(expect, shown, depsgraph))
     return out
+
+
+def quat_matrices(q: np.ndarray) -> np.ndarray:
+    """``[N, 3, 3]`` rotation matrices of ``[N, 4]`` w, x, y, z quaternions (normalised first)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+def covariances(quats: np.ndarray, scales: np.ndarray, matrix: np.ndarray | None = None) -> np.ndarray:
+    """``[N, 3, 3]`` M·R·diag(σ²)·Rᵀ·Mᵀ (M: an object's world 3×3, identity when None)."""
+    r = quat_matrices(np.asarray(quats, np.float64))
+    if matrix is not None:
+        r = matrix @ r
+    s2 = np.asarray(scales, np.float64) ** 2
+    return r @ (s2[:, :, None] * np.transpose(r, (0, 2, 1)))
+
+
+def compare_covariances(expect: dict[str, np.ndarray], shown: list[Any], depsgraph: Any) -> dict[str, Any]:
+    """The splats' world covariances against the expected ``quats`` and ``scales``."""
+    chunks = []
+    for obj in shown:
+        rot = point_attribute_raw(obj, depsgraph, "rotation", "QUATERNION", "value", 4)
+        scale = point_attribute(obj, depsgraph, ("scale",))
+        if rot is None or scale is None:
+            return {"covariances_max_rel_error": None,
+                    "covariances_problem": f"no rotation and scale point attributes on {obj.name}"}
+        chunks.append(covariances(rot, scale, np.array(obj.evaluated_get(depsgraph).matrix_world, np.float64)[:3, :3]))
+    want = covariances(expect["quats"], expect["scales"])
+    got = np.concatenate(chunks) if chunks else np.zeros((0, 3, 3))
+    if got.shape != want.shape:
+        return {"covariances_max_rel_error": None,
+                "covariances_problem": f"{got.shape[0]} splats, expected {want.shape[0]}"}
+    return {"covariances_max_rel_error": float(np.abs(got - want).max() / np.abs(want).max()) if got.size else 0.0}
+
+
+def point_attribute_raw(obj: Any, depsgraph: Any, name: str, data_type: str, prop: str,
+                        width: int) -> np.ndarray | None:
+    """``[M, width]`` float64 values of the evaluated point cloud's attribute ``name`` of ``data_type``."""
+    if obj.type != "POINTCLOUD":
+        return None
+    attr = obj.evaluated_get(depsgraph).data.attributes.get(name)
+    if attr is None or attr.data_type != data_type or attr.domain != "POINT":
+        return None
+    out = np.empty(len(attr.data) * width, np.float32)
+    attr.data.foreach_get(prop, out)
+    return out.reshape(-1, width).astype(np.float64)
 
 
 def compare(expect: dict[str, np.ndarray], objects: list[Any], is_usd: bool) -> dict[str, Any]:
@@ -264,10 +329,11 @@ def compare(expect: dict[str, np.ndarray], objects: list[Any], is_usd: bool) -> 
     times = np.asarray(expect["times"], np.float64)
     positions = np.asarray(expect["positions"], np.float64)
     fps = float(expect["fps"])
+    tcps = float(expect["time_codes_per_second"]) if "time_codes_per_second" in expect else fps
     frames = []
     attribute_errors: dict[str, Any] = {}
     for k, t in enumerate(times):
-        f = t * fps if is_usd else t * scene_fps
+        f = t * tcps if is_usd else t * scene_fps
         names, pts = displayed_points(objects, f)
         entry: dict[str, Any] = {"frame": k, "time": float(t), "blender_frame": round(float(f), 9),
                                  "displayed": names, "count": int(pts.shape[0])}
@@ -288,7 +354,7 @@ def compare(expect: dict[str, np.ndarray], objects: list[Any], is_usd: bool) -> 
         "scene_fps": scene_fps,
         # USD: Blender shows time code c at frame c and plays at the scene's fps, so real time runs
         # scene_fps / timeCodesPerSecond too fast; glTF seconds are converted with the scene's fps.
-        "playback_speed": scene_fps / fps if is_usd else 1.0,
+        "playback_speed": scene_fps / tcps if is_usd else 1.0,
         **attribute_errors,
     }
 

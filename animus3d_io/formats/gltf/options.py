@@ -23,8 +23,9 @@ class GltfWriteOptions(FormatOptions):
     """How :func:`animus3d_io.formats.gltf.write` lays an asset out.
 
     Attributes:
-        animation: morph (one morph target per frame, weights animation) or flipbook (one node
-            per frame switched by STEP scale keys).
+        animation: flipbook (one node per frame switched by STEP scale keys: plays in web splat
+            viewers, Blender 4.5 and 5.3) or morph (one morph target per frame, weights
+            animation: web splat viewers show it frozen, Blender 5.3 cannot import it).
         rotation: float, or normalized short / byte quaternion components.
         scale: float, or normalized ushort / ubyte (every σ must be ≤ 1: refused otherwise).
         opacity: float, or normalized ushort / ubyte.
@@ -36,7 +37,7 @@ class GltfWriteOptions(FormatOptions):
     FORMAT: ClassVar[str] = "glTF"
     ROLE: ClassVar[str] = "writer"
 
-    animation: AnimationMode = "morph"
+    animation: AnimationMode = "flipbook"
     rotation: RotationEncoding = "float"
     scale: UnitEncoding = "float"
     opacity: UnitEncoding = "float"

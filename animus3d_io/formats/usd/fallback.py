@@ -1,13 +1,21 @@
-"""The DCC fallback: a ``UsdGeomPoints`` sibling with the splats' time-sampled centres.
+"""The DCC fallback: a ``UsdGeomPoints`` prim with the splats' time-sampled centres.
 
-Blender drops ParticleField prims on import but plays an animated Points prim, so a Blender user
-still sees the motion. The Points prim carries
+USD builds that know ``ParticleField3DGaussianSplat`` (Blender 5.3, OpenUSD ≥ 25.11) draw the
+splats; older ones (Blender 4.5 drops the prim silently) need points. The ``FallbackPoints`` prim
+carries
 
 - ``points``: the same positions (default = canonical, one time sample per frame);
 - ``widths`` (vertex): 2·σ̄ with σ̄ the geometric mean of the three σ (time-sampled when σ animates);
 - ``primvars:displayColor`` (vertex): clamp(0.5 + SH_C0·DC), decoded to linear when the asset's
   colour space is sRGB; ``primvars:displayOpacity`` (vertex): α (time-sampled when α animates);
 - ``extent``: centres ± width/2, per time sample.
+
+With the default purpose it is hidden (``visibility = invisible``) and :func:`link_fallback` makes
+the splat prim reference it and maps the splat type to ``Points`` in the stage's
+``fallbackPrimTypes``: a build that knows the schema shows the splats once, and a build that does
+not reads the splat prim itself as this animated Points prim. Both Blender versions import it once
+(checked with bpy 4.5.15 and 5.3.1, ``tests/test_blender_import.py``); a visible sibling Points
+prim is imported by Blender 5.3 as a second object on top of the splats.
 
 Our reader ignores it when a splat prim is present, and reads it as isotropic splats (with a
 warning) when it is the only thing in the file.
@@ -18,12 +26,13 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from pxr import Usd, UsdGeom
+from pxr import Usd, UsdGeom, Vt
 
 from ...errors import FormatError
 from ...motion import BakedMotion
 from ...splats import Splats
 from .geometry import dc_from_display_colors, display_colors, extent_f32, widths_from_scales
+from .layout import FALLBACK_PRIM_TYPES
 from .vtarrays import from_vt, to_vt
 
 DEFAULT_WIDTH = 1.0
@@ -56,7 +65,8 @@ def write_fallback(
         baked: the frames, or None for a static asset.
         codes: ``[T]`` time codes of the frames.
         color_space: the asset's colour space (decides the sRGB decode of displayColor).
-        purpose: the prim's ``purpose`` (``default`` so that every DCC shows it).
+        purpose: the prim's ``purpose``; with ``default`` none is authored (the writer then hides
+            the prim and links it with :func:`link_fallback`).
     """
     pts = UsdGeom.Points.Define(stage, path)
     prim = pts.GetPrim()
@@ -84,6 +94,23 @@ def write_fallback(
                 opacity.Set(to_vt("float[]", frame.opacities), tc)
             extent_attr.Set(to_vt("float3[]", _extent(frame.means, w)), tc)
     return prim
+
+
+def link_fallback(stage: Usd.Stage, splat_prim: Usd.Prim, points_prim: Usd.Prim) -> None:
+    """Hide ``points_prim`` and make it what USD builds without the splat schema see instead of
+    ``splat_prim``.
+
+    ``points_prim`` gets ``visibility = invisible``; ``splat_prim`` gets an internal reference to
+    it (so it composes ``points``, ``widths`` and the display primvars, its own attributes staying
+    stronger) and a local ``visibility = inherited``; the stage's ``fallbackPrimTypes`` maps
+    ``ParticleField3DGaussianSplat`` to ``Points``.
+    """
+    UsdGeom.Imageable(points_prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.invisible)
+    splat_prim.GetReferences().AddInternalReference(points_prim.GetPath())
+    UsdGeom.Imageable(splat_prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.inherited)
+    fallback_types = {name: Vt.TokenArray(types) for name, types in FALLBACK_PRIM_TYPES.items()}
+    if not stage.SetMetadata("fallbackPrimTypes", fallback_types):
+        raise RuntimeError("USD refused the stage's fallbackPrimTypes")
 
 
 def _vertex_array(attr: Usd.Attribute, type_name: str, time: Usd.TimeCode) -> np.ndarray | None:

@@ -5,15 +5,27 @@ A file we write looks like this (usda shown; usdc and usdz hold the same)::
     #usda 1.0
     (
         defaultPrim = "Asset"           upAxis = "Y"       metersPerUnit = 1
-        timeCodesPerSecond = 24         framesPerSecond = 24
+        timeCodesPerSecond = 24         framesPerSecond = 24     # always 24: time code = t · 24
         startTimeCode = 0               endTimeCode = 31
+        fallbackPrimTypes = { token[] ParticleField3DGaussianSplat = ["Points"] }
         customLayerData = { dictionary animus3d = { string writer = "animus3d_io 0.1.0" } }
     )
     def Xform "Asset" (kind = "component")
     {
-        def ParticleField3DGaussianSplat "Splats" (customData = { dictionary animus3d = {...} })
-        def Points "FallbackPoints" { ... }      # DCC fallback, same time samples
+        def ParticleField3DGaussianSplat "Splats" (
+            customData = { dictionary animus3d = {...} }
+            prepend references = </Asset/FallbackPoints>   # brings points, widths, displayColor …
+        ) { token visibility = "inherited" ... }
+        def Points "FallbackPoints" { token visibility = "invisible" ... }   # same time samples
     }
+
+The DCC fallback works through USD's ``fallbackPrimTypes``: a USD build that does not know
+``ParticleField3DGaussianSplat`` (Blender 4.5, any OpenUSD before 25.11) treats the Splats prim as
+a ``Points`` prim, whose ``points``/``widths``/``primvars`` it gets from the hidden
+``FallbackPoints`` through the internal reference. A build that knows the schema draws the splats
+and nothing else (``FallbackPoints`` is invisible). With ``fallback_purpose`` other than
+``default`` the fallback is instead a visible ``FallbackPoints`` with that purpose, and no
+reference or ``fallbackPrimTypes`` is written.
 
 Importing this module imports nothing from ``pxr``.
 """
@@ -75,6 +87,15 @@ FIELD_SCHEMA = "Animus3DMotionFieldAPI"
 KEY_NAME = f"{NAMESPACE}:name"
 KEY_SHAPE = f"{NAMESPACE}:shape"
 KEY_DTYPE = f"{NAMESPACE}:dtype"
+
+TIME_CODES_PER_SECOND = 24.0
+"""timeCodesPerSecond and framesPerSecond of every stage we write; frame k's time code is
+``times[k] · 24``. Blender (4.5 and 5.3) and other DCCs show time code c at frame c and play at the
+scene's frame rate (24 by default) whatever the stage says, so codes in 1/24 s play at the asset's
+speed there, and every reader that honours timeCodesPerSecond gets the same seconds."""
+
+FALLBACK_PRIM_TYPES = {SPLAT_TYPE: [POINTS_TYPE]}
+"""The stage's ``fallbackPrimTypes``: what a USD build without the splat schema reads the splat prim as."""
 
 EXTENT_SIGMAS = 3.0
 """The authored extent covers every splat's 3σ ellipsoid (99.7 % of its kernel's support)."""

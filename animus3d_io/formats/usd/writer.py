@@ -2,14 +2,16 @@
 
 See :mod:`animus3d_io.formats.usd.layout` for the layout and ``docs/formats/usd.md`` for the
 rules: one ``ParticleField3DGaussianSplat`` under the default prim, the canonical splats as
-default values, one time sample per baked frame on every attribute that the motion changes,
-``extent`` (3σ) at the default time and at every sample, and a ``UsdGeomPoints`` fallback.
+default values, one time sample per baked frame (at time code ``t · 24``) on every attribute that
+the motion changes, ``extent`` (3σ) at the default time and at every sample, and a
+``UsdGeomPoints`` fallback that only USD builds without the splat schema see.
 """
 
 from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -20,19 +22,18 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdVol, Vt
 from ...asset import SplatAsset
 from ...atomic import SaveError, Stage
 from ...errors import FormatError
-from ...motion import BakedMotion
 from ...splats import Splats
 from ..usd_options import UsdWriteOptions
 from . import layout as L
-from .fallback import write_fallback
+from .fallback import link_fallback, write_fallback
 from .field_schema import split_field_motion, write_field
 from .geometry import ellipsoid_half_extents, extent_f32
 from .usdz import full_disk_code, tf_message, write_usdz
 from .vtarrays import EXTRA_TYPES, SDF_TYPES, to_vt
 
 HALF_MAX = 65504.0
-DEFAULT_FPS = 24.0
-"""timeCodesPerSecond for assets whose metadata has no fps and whose motion has one frame."""
+WHOLE_CODE_TOL = 1e-6
+"""A first or last time code this close to an integer is used as the stage's start or end as it is."""
 
 
 def _writer_name() -> str:
@@ -64,17 +65,6 @@ def prepare_asset(asset: SplatAsset, up_axis: str | None) -> SplatAsset:
     from ...transforms import convert_frame
 
     return convert_frame(asset, target)
-
-
-def choose_fps(asset: SplatAsset, baked: BakedMotion | None) -> float:
-    """timeCodesPerSecond: the metadata's fps, else the median frame rate of the motion, else 24."""
-    if asset.metadata.fps:
-        return float(asset.metadata.fps)
-    if baked is not None and baked.num_frames > 1:
-        step = float(np.median(np.diff(baked.times)))
-        if step > 0:
-            return 1.0 / step
-    return DEFAULT_FPS
 
 
 def _check_half(name: str, array: np.ndarray, path: Path) -> None:
@@ -164,18 +154,19 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     asset = prepare_asset(asset, up_axis)
     canonical: Splats = asset.splats
     baked = asset.baked_motion()
-    fps = choose_fps(asset, baked)
-    codes = None if baked is None else baked.times * fps
+    tcps = L.TIME_CODES_PER_SECOND
+    codes = None if baked is None else baked.times * tcps
 
     layer = Sdf.Layer.CreateAnonymous("." + file_format)
     st = Usd.Stage.Open(layer)
     UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.y if asset.metadata.frame.code == "RUB" else UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(st, float(asset.metadata.meters_per_unit))
-    st.SetTimeCodesPerSecond(fps)
-    st.SetFramesPerSecond(fps)
+    st.SetTimeCodesPerSecond(tcps)
+    st.SetFramesPerSecond(tcps)
     if codes is not None:
-        st.SetStartTimeCode(float(codes[0]))
-        st.SetEndTimeCode(float(codes[-1]))
+        start, end = stage_range(codes)
+        st.SetStartTimeCode(start)
+        st.SetEndTimeCode(end)
     layer.customLayerData = {L.NAMESPACE: {"writer": _writer_name(), "version": L.ENCODING_VERSION}}
 
     root_path = "/" + L.identifier(root_name or asset.metadata.name or L.ROOT_NAME_DEFAULT)
@@ -237,9 +228,21 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     if field_motion is not None:
         write_field(prim, field_motion, field_matrix)
     if opts.fallback:
-        write_fallback(st, f"{root_path}/{L.FALLBACK_PRIM}", canonical, baked,
-                       np.zeros(0) if codes is None else codes, asset.metadata.color_space, opts.fallback_purpose)
+        points = write_fallback(st, f"{root_path}/{L.FALLBACK_PRIM}", canonical, baked,
+                                np.zeros(0) if codes is None else codes, asset.metadata.color_space,
+                                opts.fallback_purpose)
+        if opts.fallback_purpose == "default":
+            link_fallback(st, prim, points)
     return st
+
+
+def stage_range(codes: np.ndarray) -> tuple[float, float]:
+    """``(startTimeCode, endTimeCode)``: the first and last codes, widened to whole codes when
+    they are not (Blender truncates the range to integer frames, which would cut the last frame)."""
+    first, last = float(codes[0]), float(codes[-1])
+    start = first if abs(first - round(first)) < WHOLE_CODE_TOL else float(math.floor(first))
+    end = last if abs(last - round(last)) < WHOLE_CODE_TOL else float(math.ceil(last))
+    return start, end
 
 
 def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:

@@ -71,14 +71,20 @@ def test_convert_ply_to_every_format_and_back(tmp_path, donut_ply):
 
 
 def test_convert_with_an_explicit_frame(tmp_path):
+    """A PLY keeps a --frame only with --option frame=asset; by default it holds RDF, what PLY consumers assume."""
     asset = random_asset(seed=2, n=10)
     src = tmp_path / "a.ply"
     animus3d_io.save(asset, src)
-    assert main(["--quiet", "convert", str(src), str(tmp_path / "b.ply"), "--frame", "RUB"]) == 0
+    assert main(["--quiet", "convert", str(src), str(tmp_path / "b.ply"), "--frame", "RUB",
+                 "--option", "frame=asset"]) == 0
     back = animus3d_io.load(tmp_path / "b.ply")
     assert back.metadata.frame.code == "RUB"
     m = asset.metadata.frame.matrix_to("RUB")
     np.testing.assert_allclose(back.splats.means, asset.splats.means @ m.T, atol=1e-6)
+    assert main(["--quiet", "convert", str(src), str(tmp_path / "c.ply"), "--frame", "RUB"]) == 0
+    back = animus3d_io.load(tmp_path / "c.ply")
+    assert back.metadata.frame.code == "RDF"
+    np.testing.assert_allclose(back.splats.means, asset.splats.means, atol=1e-6)
 
 
 def test_errors_are_one_line_and_exit_one(tmp_path, capsys):

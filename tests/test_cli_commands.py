@@ -163,3 +163,14 @@ def test_an_entry_point_that_is_not_a_command_is_refused_by_name(plugins):
 def test_an_entry_point_cannot_replace_an_io_command(plugins):
     plugins({"info": "fake_plugin:info"})
     assert registered_commands()["info"] is cli_main.COMMANDS["info"]
+
+
+def test_debug_shows_the_traceback_that_the_plain_command_hides(tmp_path, capsys):
+    from animus3d_io.cli.main import main
+
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 5\nend_header\n")
+    assert main(["info", str(bad)]) == 1
+    assert "Traceback" not in capsys.readouterr().err
+    with pytest.raises(Exception, match="bad.ply"):
+        main(["--debug", "info", str(bad)])

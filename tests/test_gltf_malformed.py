@@ -147,7 +147,7 @@ GLB_CASES: list[tuple[str, Callable[[bytes], bytes], str]] = [
     ("chunk-past-end", lambda b: b[:12] + struct.pack("<I", len(b)) + b[16:],
      r"element 'chunk\[0\]': property 'chunkLength': .* runs past the declared file length"),
     ("bin-first", lambda b: b[:16] + struct.pack("<I", 0x004E4942) + b[20:], r"the first chunk must be JSON"),
-    ("bad-json", lambda b: b[:20] + b"{nope" + b[25:], r"element 'json': invalid JSON"),
+    ("bad-json", lambda b: b[:20] + b"{nope" + b[25:], r"element 'json': not valid JSON"),
 ]
 
 

@@ -29,9 +29,10 @@ from tests.strategies import random_asset
 
 BOOL = "expected a boolean: true/false, yes/no, on/off or 1/0"
 VALID = {
-    ("ply", "writer"): "valid PLY writer options: ascii (bool, default false)",
+    ("ply", "writer"): "valid PLY writer options: ascii (bool, default false), frame (RDF|asset, default RDF)",
     ("ply", "reader"): "valid PLY reader options: frame (frame|none, default none)",
-    ("ply-sequence", "writer"): "valid PLY sequence writer options: ascii (bool, default false)",
+    ("ply-sequence", "writer"): ("valid PLY sequence writer options: ascii (bool, default false), frame "
+                                 "(RDF|asset, default RDF)"),
     ("ply-sequence", "reader"): ("valid PLY sequence reader options: frame (frame|none, default none), "
                                  "varying (error|canonical, default error)"),
     ("usd", "writer"): ("valid USD writer options: half (bool, default false), fallback (bool, default true), "
@@ -58,6 +59,7 @@ MALFORMED: list[tuple[str, str, str, dict[str, Any], str]] = [
     ("ply", "writer", "bad bool", {"ascii": "maybe"}, f"value 'maybe': PLY option ascii: {BOOL}"),
     ("ply", "writer", "wrong type", {"ascii": [1]}, f"value [1]: PLY option ascii: {BOOL} (got list)"),
     ("ply", "writer", "wrong type", {"ascii": 2}, f"value 2: PLY option ascii: {BOOL} (got int)"),
+    ("ply", "writer", "bad enum", {"frame": "RUB"}, "value 'RUB': PLY option frame: must be one of ['RDF', 'asset']"),
     ("ply", "reader", "unknown key", {"varying": "error"},
      "unknown PLY reader option(s) ['varying'] (varying='error')"),
     ("ply", "reader", "bad frame", {"frame": "XYZ"},

@@ -19,6 +19,7 @@ from animus3d_io import Metadata, SplatAsset, Splats, validate
 from animus3d_io.activations import log_scale, logit
 from animus3d_io.errors import FormatError
 from animus3d_io.formats import ply
+from animus3d_io.transforms import convert_frame
 from tests.strategies import assets, random_asset, random_splats
 
 EPS = 2.0**-24
@@ -109,16 +110,19 @@ def test_mipsplatting_donut_loads_validates_and_round_trips(donut_ply: Path, tmp
 @settings(max_examples=25, deadline=None)
 @given(asset=assets(animated=False))
 def test_random_assets_round_trip_binary_and_ascii(asset: SplatAsset) -> None:
+    """By default the file holds the asset in RDF (what PLY consumers assume); frame="asset" keeps its own."""
+    rdf = convert_frame(asset, "RDF")
     with tempfile.TemporaryDirectory() as tmp:
-        for ascii_ in (False, True):
-            path = Path(tmp) / f"a{int(ascii_)}.ply"
-            animus3d_io.save(asset, path, ascii=ascii_)
+        for ascii_, frame in ((False, "RDF"), (True, "RDF"), (False, "asset")):
+            want = rdf if frame == "RDF" else asset
+            path = Path(tmp) / f"a{int(ascii_)}{frame}.ply"
+            animus3d_io.save(asset, path, ascii=ascii_, frame=frame)
             got = animus3d_io.load(path)
-            assert_round_trip(got.splats, asset.splats)
-            assert got.metadata.frame == asset.metadata.frame
+            assert_round_trip(got.splats, want.splats)
+            assert got.metadata.frame == want.metadata.frame
             assert got.metadata.color_space == asset.metadata.color_space
             assert got.metadata.name == (asset.metadata.name or path.stem)
-            assert_raw_layout(path, asset.splats, text=ascii_)
+            assert_raw_layout(path, want.splats, text=ascii_)
 
 
 @pytest.mark.parametrize("degree", [0, 1, 2, 3])
@@ -243,7 +247,7 @@ def test_frame_and_colour_space_comments(tmp_path: Path, rng) -> None:
                        metadata=Metadata(name='walk "1"\nb', frame="RUB", color_space="lin_rec709_display",
                                          meters_per_unit=0.01))
     path = tmp_path / "c.ply"
-    animus3d_io.save(asset, path)
+    animus3d_io.save(asset, path, frame="asset")
     comments = PlyData.read(str(path)).comments
     assert "animus3d frame RUB" in comments and "animus3d color_space lin_rec709_display" in comments
     got = animus3d_io.load(path)

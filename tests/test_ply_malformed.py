@@ -121,7 +121,7 @@ PLY_CASES = [
     ("zero quaternion", zero_quat,
      r"t\.ply: element 'vertex': row 4: property 'rot_0\.\.rot_3': value \[0\.0, 0\.0, 0\.0, 0\.0\]: zero quaternion"),
     ("not a PLY", lambda: b"solid cube\nfacet normal 0 0 1\n",
-     r"t\.ply: not a PLY file: the first line is 'solid cube'"),
+     r"t\.ply: not a PLY file: its first line is not 'ply' \(the PLY magic\)$"),  # its bytes are never echoed
     ("header never ends", lambda: b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n",
      r"t\.ply: the header never ends"),
     ("unknown type", lambda: ply_bytes(columns()).replace(b"property float z", b"property half z"),

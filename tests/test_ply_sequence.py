@@ -18,6 +18,7 @@ import animus3d_io
 from animus3d_io import BakedMotion, SplatAsset, Splats
 from animus3d_io.errors import FormatError
 from animus3d_io.formats import ply, ply_sequence
+from animus3d_io.transforms import convert_frame
 from tests.strategies import assets, random_asset, random_baked_motion, random_splats
 from tests.test_ply import EPS, TINY, assert_round_trip
 
@@ -45,9 +46,15 @@ def test_random_animated_assets_round_trip(asset: SplatAsset) -> None:
         folder = Path(tmp) / "seq"
         animus3d_io.save(asset, folder)
         got = animus3d_io.load(folder)
+        want = convert_frame(asset, "RDF")  # the default: every PLY consumer assumes RDF
+        assert_motion_round_trip(got, want)
+        assert got.metadata.frame == want.metadata.frame
+        assert got.metadata.color_space == asset.metadata.color_space
+        mine = Path(tmp) / "mine"
+        animus3d_io.save(asset, mine, frame="asset")
+        got = animus3d_io.load(mine)
         assert_motion_round_trip(got, asset)
         assert got.metadata.frame == asset.metadata.frame
-        assert got.metadata.color_space == asset.metadata.color_space
 
 
 def test_layout_manifest_and_independent_frame_files(tmp_path: Path) -> None:

@@ -12,8 +12,9 @@ from typing import Any
 from ..api import load, save
 from ..errors import Animus3DError
 from ..frame import CoordinateFrame
+from ..isolation import contain
 from ..options import parse_key_value
-from ..registry import FORMATS, by_name, detect_for_writing
+from ..registry import FORMATS, by_name, detect_for_reading, detect_for_writing
 from ..transforms import convert_frame
 
 
@@ -93,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         target = by_name(args.format) if args.format else detect_for_writing(Path(output))
         target.parse_options("write", options, path=output)  # a bad option fails before the input is read
-        asset = load(args.input, format=args.input_format)
+        source = by_name(args.input_format) if args.input_format else detect_for_reading(Path(args.input))
+        asset = contain(source.name, args.input, load, args.input, format=source.name)  # a USD crash: an error
         before = asset.metadata.frame.code
         if args.frame is not None:
             asset = convert_frame(asset, args.frame)

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..api import load
 from ..asset import SplatAsset
+from ..isolation import contain
 from ..progress import progress
 from ..registry import by_name, detect_for_reading
 
@@ -91,13 +92,19 @@ def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
     return rows
 
 
+def read_and_describe(path: Path, format_name: str) -> tuple[SplatAsset, list[tuple[str, str]]]:
+    """The asset in ``path`` and the format's own ``describe`` rows (one read, isolated together)."""
+    entry = by_name(format_name)
+    asset = load(path, format=entry.name)
+    describe = getattr(entry.load_module(), "describe", None)
+    return asset, [] if describe is None else list(describe(path).items())
+
+
 def run(args: argparse.Namespace) -> int:
     entry = by_name(args.format) if args.format else detect_for_reading(args.file)
-    asset = load(args.file, format=entry.name)
+    asset, described = contain(entry.name, args.file, read_and_describe, args.file, entry.name)
     rows = [("file", str(args.file)), ("format", f"{entry.name}: {entry.description}")]
-    describe = getattr(entry.load_module(), "describe", None)
-    if describe is not None:
-        rows += list(describe(args.file).items())
+    rows += described
     rows += summarize(asset)
     width = max(len(k) for k, _ in rows)
     for key, value in rows:

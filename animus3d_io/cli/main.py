@@ -133,6 +133,7 @@ def build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, str | No
     commands = registered_commands()
     parser = argparse.ArgumentParser(prog="animus3d", description=__doc__.splitlines()[0])
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     chosen = next((a for a in argv if a in commands), None)
     for name, command in commands.items():
@@ -159,6 +160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(module.run(args) or 0)
     except (Animus3DError, FileNotFoundError, OSError) as exc:
+        if args.debug:
+            raise
         print(f"animus3d {args.command}: error: {exc}", file=sys.stderr)
         return 1
 

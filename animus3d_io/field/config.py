@@ -47,12 +47,49 @@ COMBINE_PLANES = ("product",)
 COMBINE_LEVELS = ("concat",)
 ACTIVATIONS = ("relu",)
 
+MAX_RESOLUTION = 2048
+"""Largest level-0 grid resolution per axis (R_x, R_y, R_z and R_t); 4D-GS uses 64 and 25."""
+MAX_MULTIRES = 16
+"""Largest per-level factor on the spatial resolutions."""
+MAX_LEVELS = 8
+"""Most grid levels (``len(multires)``)."""
+MAX_FEATURES = 512
+"""Largest plane feature width F."""
+MAX_WIDTH = 4096
+"""Largest MLP layer width (trunk and heads)."""
+MAX_DEPTH = 64
+"""Most layers in the trunk, and in each head."""
+MAX_FRAMES = 10_000
+"""Most default baked frames (the paper bakes 16)."""
+LIMITS: dict[str, tuple[int, int]] = {
+    "grid.resolution": (2, MAX_RESOLUTION),
+    "grid.multires": (1, MAX_MULTIRES),
+    "grid.features": (1, MAX_FEATURES),
+    "mlp.trunk_width": (1, MAX_WIDTH),
+    "mlp.trunk_depth": (1, MAX_DEPTH),
+    "mlp.head_width": (1, MAX_WIDTH),
+    "mlp.head_depth": (1, MAX_DEPTH),
+    "time.frames": (2, MAX_FRAMES),
+}
+"""``(minimum, maximum)`` of every integer of the config; ``schemas/motion_field_config.schema.json``
+states the same bounds, so that a file can never ask for 2³¹ layers or a 10⁶-texel grid."""
+
+
+def _int(value: Any, name: str) -> int:
+    """``value`` as an int within :data:`LIMITS` ``[name]``, or a ValueError that quotes it."""
+    lo, hi = LIMITS[name]
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok or not np.isfinite(value) or int(value) != value or not lo <= int(value) <= hi:
+        raise ValueError(f"motion field config: {name} {value!r}: must be an integer in {lo}..{hi}")
+    return int(value)
+
 
 def _ints(values: Any, name: str) -> tuple[int, ...]:
-    out = tuple(int(v) for v in values)
-    if any(float(v) != o for v, o in zip(values, out)):
-        raise ValueError(f"motion field config: {name} {list(values)!r}: must be integers")
-    return out
+    try:
+        items = tuple(values)
+    except TypeError:
+        raise ValueError(f"motion field config: {name} {values!r}: must be a list of integers") from None
+    return tuple(_int(v, name) for v in items)
 
 
 @dataclass(frozen=True)
@@ -83,13 +120,13 @@ class GridConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "resolution", _ints(self.resolution, "grid.resolution"))
         object.__setattr__(self, "multires", _ints(self.multires, "grid.multires"))
-        if len(self.resolution) != 4 or min(self.resolution) < 2:
-            raise ValueError(f"motion field config: grid.resolution {list(self.resolution)}: need 4 values ≥ 2")
-        if not self.multires or min(self.multires) < 1:
-            raise ValueError(f"motion field config: grid.multires {list(self.multires)}: need ≥ 1 value, each ≥ 1")
-        if int(self.features) != self.features or int(self.features) < 1:
-            raise ValueError(f"motion field config: grid.features {self.features!r}: must be an integer ≥ 1")
-        object.__setattr__(self, "features", int(self.features))
+        if len(self.resolution) != 4:
+            raise ValueError(f"motion field config: grid.resolution {list(self.resolution)}: need 4 values "
+                             f"in 2..{MAX_RESOLUTION}")
+        if not 1 <= len(self.multires) <= MAX_LEVELS:
+            raise ValueError(f"motion field config: grid.multires {list(self.multires)}: need 1..{MAX_LEVELS} "
+                             f"values in 1..{MAX_MULTIRES}")
+        object.__setattr__(self, "features", _int(self.features, "grid.features"))
         for name, allowed in (("combine_planes", COMBINE_PLANES), ("combine_levels", COMBINE_LEVELS),
                               ("out_of_bounds", ("clamp",))):
             if getattr(self, name) not in allowed:
@@ -146,10 +183,7 @@ class MLPConfig:
 
     def __post_init__(self) -> None:
         for name in ("trunk_width", "trunk_depth", "head_width", "head_depth"):
-            value = getattr(self, name)
-            if int(value) != value or int(value) < 1:
-                raise ValueError(f"motion field config: mlp.{name} {value!r}: must be an integer ≥ 1")
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, _int(getattr(self, name), f"mlp.{name}"))
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"motion field config: mlp.activation {self.activation!r}: must be one of {ACTIVATIONS}")
 
@@ -226,9 +260,7 @@ class MotionFieldConfig:
         if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
             raise ValueError(f"motion field config: time_range {[t0, t1]}: must be finite with t1 > t0")
         object.__setattr__(self, "time_range", (t0, t1))
-        if int(self.frames) != self.frames or int(self.frames) < 2:
-            raise ValueError(f"motion field config: frames {self.frames!r}: must be an integer ≥ 2")
-        object.__setattr__(self, "frames", int(self.frames))
+        object.__setattr__(self, "frames", _int(self.frames, "time.frames"))
         heads = tuple(h if isinstance(h, HeadConfig) else HeadConfig(str(h)) for h in self.heads)
         names = [h.name for h in heads]
         if not names or names[0] != "dpos" or len(set(names)) != len(names):
@@ -287,9 +319,28 @@ class MotionFieldConfig:
         return shapes
 
     @property
+    def num_arrays(self) -> int:
+        """How many arrays :meth:`array_shapes` lists (without listing them)."""
+        return 6 * self.grid.levels + 2 * self.mlp.trunk_depth + 2 * self.mlp.head_depth * len(self.heads)
+
+    @property
     def num_parameters(self) -> int:
-        """Total number of float32 values."""
-        return int(sum(int(np.prod(s)) for s in self.array_shapes().values()))
+        """Total number of float32 values, in closed form (equal to the sum over :meth:`array_shapes`)."""
+        g, m = self.grid, self.mlp
+        f = g.features
+        planes = 0
+        for level in range(g.levels):
+            res = g.level_resolution(level)
+            planes += f * sum(res[a] * res[b] for _, a, b in PLANES)
+        trunk = m.trunk_width * (g.output_features + 1) + (m.trunk_depth - 1) * m.trunk_width * (m.trunk_width + 1)
+        heads = 0
+        for head in self.heads:
+            if m.head_depth == 1:
+                heads += head.size * (m.trunk_width + 1)
+            else:
+                heads += (m.head_width * (m.trunk_width + 1) + (m.head_depth - 2) * m.head_width * (m.head_width + 1)
+                          + head.size * (m.head_width + 1))
+        return planes + trunk + heads
 
     # ------------------------------------------------------------------ JSON
     def to_json(self) -> dict[str, Any]:

@@ -9,7 +9,9 @@ Both are checked against ``schemas/motion_field_config.schema.json``. Nothing is
 from __future__ import annotations
 
 import json
+import math
 import struct
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,7 @@ import numpy as np
 
 from ..atomic import Stage, staged
 from ..errors import FormatError
+from ..json_text import loads as json_loads
 from .config import CONFIG_FORMAT, MotionFieldConfig
 from .model import MotionField
 from .schema import config_json_errors
@@ -32,11 +35,47 @@ def config_dumps(field: MotionField) -> str:
 
 def config_loads(text: str | bytes, source: str | None = None, attribute: str = "config") -> MotionFieldConfig:
     """Parse and schema-check config JSON text; errors are :class:`FormatError` naming ``source``."""
-    try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FormatError(f"motion field config is not valid JSON ({exc})", path=source, attribute=attribute) from exc
+    if not isinstance(text, (str, bytes, bytearray)):
+        raise FormatError(f"motion field config must be JSON text, not {type(text).__name__}", path=source,
+                          attribute=attribute)
+    data = json_loads(text, path=source, what="motion field config", attribute=attribute)
     return config_from_json(data, source, attribute)
+
+
+def check_parameter_count(config: MotionFieldConfig, shapes: Mapping[str, Sequence[int]], source: str | None = None,
+                          attribute: str = "config") -> None:
+    """Refuse a config whose implied arrays are not the ones a file holds, before anything is built.
+
+    The count comes in closed form (:attr:`MotionFieldConfig.num_parameters`), so the check costs
+    nothing when it passes; when it fails, the first missing, unexpected or misshapen array is named.
+
+    Args:
+        config: the parsed config.
+        shapes: name -> shape of every array the file holds (as recorded, nothing read yet).
+        source: the file, for the message.
+        attribute: where the config sits in the file.
+
+    Raises:
+        FormatError: an array the config implies is missing, one it does not imply is present, or
+            one has another shape; named, with its shape.
+    """
+    held = sum(math.prod(int(d) for d in shape) for shape in shapes.values())
+    implied = config.num_parameters
+    if len(shapes) == config.num_arrays and held == implied:
+        return
+    expected = config.array_shapes()  # bounded by the config's limits, so cheap to list now
+    for name in shapes:
+        if name not in expected:
+            raise FormatError(f"unexpected motion field array (the config implies {len(expected)} arrays named "
+                              f"like {next(iter(expected))!r})", path=source, attribute=name)
+    for name, shape in expected.items():
+        if name not in shapes:
+            raise FormatError(f"motion field array missing (shape {list(shape)} expected)", path=source,
+                              attribute=name)
+        if tuple(int(d) for d in shapes[name]) != shape:
+            raise FormatError(f"shape must be {list(shape)}", path=source, attribute=name, value=list(shapes[name]))
+    raise FormatError(f"the config implies {implied:,} float32 values, the file holds {held:,}", path=source,
+                      attribute=attribute, value=held)
 
 
 def config_from_json(data: Any, source: str | None = None, attribute: str = "config") -> MotionFieldConfig:
@@ -47,7 +86,7 @@ def config_from_json(data: Any, source: str | None = None, attribute: str = "con
                           path=source, attribute=attribute)
     try:
         return MotionFieldConfig.from_json(data)
-    except ValueError as exc:
+    except (ValueError, TypeError, KeyError) as exc:
         raise FormatError(str(exc), path=source, attribute=attribute) from exc
 
 
@@ -63,16 +102,38 @@ def _header_metadata(data: bytes, source: str | None) -> dict[str, str]:
     if len(data) < 8:
         raise FormatError("too short for a safetensors header (8-byte length missing)", path=source,
                           value=len(data))
+    header = _header(data, source)
+    meta = header.get("__metadata__", {})
+    if not isinstance(meta, dict) or not all(isinstance(v, str) for v in meta.values()):
+        raise FormatError("safetensors __metadata__ must map names to strings", path=source, attribute="header")
+    return meta
+
+
+def _header(data: bytes, source: str | None) -> dict[str, Any]:
+    """The safetensors header JSON (checked by :func:`animus3d_io.json_text.loads`)."""
     (size,) = struct.unpack("<Q", data[:8])
     if size > len(data) - 8:
         raise FormatError(f"safetensors header length exceeds the {len(data)}-byte data", path=source,
                           attribute="header length", value=size)
-    try:
-        header = json.loads(data[8:8 + size])
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FormatError(f"safetensors header is not JSON ({exc})", path=source, attribute="header") from exc
-    meta = header.get("__metadata__", {}) if isinstance(header, dict) else {}
-    return meta if isinstance(meta, dict) else {}
+    header = json_loads(data[8:8 + size], path=source, what="safetensors header", attribute="header")
+    if not isinstance(header, dict):
+        raise FormatError("safetensors header must be a JSON object", path=source, attribute="header",
+                          value=type(header).__name__)
+    return header
+
+
+def _tensor_shapes(data: bytes, source: str | None) -> dict[str, list[int]]:
+    """name -> shape of every tensor the safetensors header lists (nothing is read or allocated)."""
+    shapes = {}
+    for name, entry in _header(data, source).items():
+        if name == "__metadata__":
+            continue
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if not isinstance(shape, list) or not all(isinstance(d, int) and d >= 0 for d in shape):
+            raise FormatError("safetensors tensor entry needs a 'shape' list of non-negative integers", path=source,
+                              attribute=f"header[{name!r}]", value=shape)
+        shapes[name] = shape
+    return shapes
 
 
 def field_from_bytes(data: bytes, source: str | None = None, config: MotionFieldConfig | None = None) -> MotionField:
@@ -96,6 +157,7 @@ def field_from_bytes(data: bytes, source: str | None = None, config: MotionField
     if own is not None and config is not None and own != config:
         raise FormatError("the blob's embedded config differs from the one given", path=source,
                           attribute=METADATA_KEY)
+    check_parameter_count(own or config, _tensor_shapes(bytes(data), source), source)
     try:
         arrays = safetensors.numpy.load(bytes(data))
     except SafetensorError as exc:

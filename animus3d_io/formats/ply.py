@@ -9,7 +9,8 @@ float64 by :mod:`animus3d_io.activations`.
 Writing produces ``x y z nx ny nz f_dc_0..2 f_rest_* opacity scale_0..2 rot_0..3`` (float32,
 binary little-endian unless ``ascii=True``) followed by the extras, plus ``comment animus3d …``
 header lines that record the coordinate frame, colour space, units and name (other readers skip
-comments). See ``docs/formats/ply.md``.
+comments). :func:`write` puts the data in ``RDF`` (COLMAP), the frame every 3DGS tool assumes of a
+PLY, unless ``frame="asset"`` (:func:`in_ply_frame`). See ``docs/formats/ply.md``.
 
 Before any body is read the header is parsed and the declared row count is checked against the
 file's length (:mod:`animus3d_io.formats.ply_header`), so a corrupt count can never trigger a huge
@@ -30,7 +31,9 @@ from ..asset import COLOR_SPACES, Metadata, SplatAsset
 from ..atomic import Stage
 from ..errors import FormatError, Problem
 from ..frame import CoordinateFrame, as_frame
+from ..json_text import loads as json_loads
 from ..splats import Splats
+from ..transforms import convert_frame
 from .ply_header import (
     ELEMENT,
     ENCODINGS,
@@ -57,9 +60,13 @@ from .ply_rows import Encoder, decode
 
 __all__ = [
     "ELEMENT", "ENCODINGS", "F_REST_DEGREE", "MAX_HEADER_BYTES", "NORMALS", "PLY_TYPES", "REQUIRED", "TAG",
-    "PlyElementHeader", "PlyHeader", "PlyProperty", "SplatLayout", "describe", "layout_errors", "read",
-    "read_header", "read_splats", "size_errors", "validate_file", "write", "write_splats",
+    "PLY_FRAME", "PlyElementHeader", "PlyHeader", "PlyProperty", "SplatLayout", "describe", "in_ply_frame",
+    "layout_errors", "read", "read_header", "read_splats", "size_errors", "validate_file", "write", "write_splats",
 ]  # fmt: skip
+
+PLY_FRAME = "RDF"
+"""The frame :func:`write` puts the data in by default: x right, y down, z forward (COLMAP/OpenCV), the
+frame of every 3DGS trainer's output and the one SuperSplat, Spark and splat-transform assume of a PLY."""
 
 
 # ----------------------------------------------------------------------------------------- read
@@ -125,10 +132,11 @@ def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -
         mpu = float(tags.get("meters_per_unit", "1.0"))
     except ValueError as exc:
         raise bad("meters_per_unit", str(exc)) from None
-    try:
-        name = json.loads(tags["name"]) if "name" in tags else path.stem
-    except ValueError as exc:
-        raise bad("name", f"not a JSON string ({exc})") from None
+    if not (np.isfinite(mpu) and mpu > 0):
+        raise bad("meters_per_unit", "must be a positive, finite number")
+    name = json_loads(tags["name"], path=path, what=f"comment '{TAG} name'") if "name" in tags else path.stem
+    if not isinstance(name, str):
+        raise bad("name", f"must be a JSON string, not {type(name).__name__}")
     provenance: dict[str, Any] = {"source": str(path), "format": "ply", "encoding": header.encoding}
     foreign = [c for c in header.comments if not c.startswith(TAG + " ")]
     if foreign:
@@ -140,6 +148,40 @@ def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -
 
 
 # ---------------------------------------------------------------------------------------- write
+def in_ply_frame(asset: SplatAsset, frame: str = PLY_FRAME) -> SplatAsset:
+    """The asset in the frame a PLY of it is written in (a pure function).
+
+    Args:
+        asset: the asset, in any frame.
+        frame: ``"RDF"`` (:data:`PLY_FRAME`): positions, quaternions and SH (every degree, exactly) of
+            the canonical splats and of a baked motion are rotated with
+            :func:`~animus3d_io.transforms.convert_frame`, and ``nx ny nz`` extras, when all three
+            are there, are rotated with them (they are normals); ``"asset"``: the asset unchanged.
+
+    Returns:
+        The asset whose ``metadata.frame`` is the frame to record in the file.
+    """
+    if frame == "asset" or asset.metadata.frame.code == PLY_FRAME:
+        return asset
+    if frame != PLY_FRAME:
+        raise ValueError(f"frame {frame!r}: must be {PLY_FRAME!r} or 'asset'")
+    rotation = asset.metadata.frame.matrix_to(PLY_FRAME)
+    out = convert_frame(asset, PLY_FRAME)
+    return out.replace(splats=_rotated_normals(out.splats, rotation))
+
+
+def _rotated_normals(splats: Splats, rotation: np.ndarray) -> Splats:
+    """``nx ny nz`` extras (all three, [N] floats) turned by ``rotation`` [3, 3]: a frame change turns normals too."""
+    names = list(NORMALS)
+    columns = [np.asarray(splats.extras.get(k)) for k in names]
+    if any(k not in splats.extras for k in names) or any(c.ndim != 1 or c.dtype.kind != "f" for c in columns):
+        return splats
+    turned = np.stack(columns, axis=1).astype(np.float64) @ np.asarray(rotation, np.float64).T
+    extras = dict(splats.extras)
+    extras.update({k: turned[:, i].astype(columns[i].dtype) for i, k in enumerate(names)})
+    return splats.replace(extras=extras)
+
+
 def _extra_columns(name: str, values: np.ndarray, n: int) -> list[tuple[str, np.ndarray]]:
     """An extra as PLY columns: ``[N]`` stays, ``[N, M]`` becomes ``name_0 .. name_{M-1}``."""
     a = np.asarray(values)
@@ -214,6 +256,9 @@ def _write_rows(fh: BinaryIO, rows: np.ndarray) -> None:
 def write_splats(splats: Splats, path: str | Path, metadata: Metadata | None = None, *, ascii: bool = False) -> None:
     """Write splats to ``path`` directly (not atomic: :func:`write` stages it).
 
+    The splats are written as they are, in the frame ``metadata.frame`` names (default RDF), with no
+    frame change: :func:`write` converts an asset to RDF first (:func:`in_ply_frame`).
+
     Args:
         splats: the splats; their extras follow the core properties with their dtype (bool → uchar,
             float16 → float, int64 → int when it fits; ``[N, M]`` extras become ``name_0 …``).
@@ -258,6 +303,9 @@ def _write_text_rows(fh: BinaryIO, chunk: np.ndarray, fields: list[tuple[str, st
 def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     """Write an asset's canonical splats as one PLY (the registry's writer entry point).
 
+    The data is written in RDF (COLMAP), the frame every PLY consumer assumes: an asset in another
+    frame (a Y-up USD or glTF asset) is rotated first, SH included (:func:`in_ply_frame`), and the
+    header's ``comment animus3d frame RDF`` says so. ``frame="asset"`` keeps the asset's own frame.
     An animated asset's motion cannot live in one PLY: it is left out with a warning that
     names the ``ply-sequence`` format, which keeps it.
 
@@ -265,8 +313,8 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
         asset: the asset.
         path: the final ``.ply`` path; the data goes to ``stage.reserve(path)``.
         stage: the save's :class:`~animus3d_io.atomic.Stage`.
-        **options: see :class:`~animus3d_io.formats.ply_options.PlyWriteOptions` (``ascii``); strings
-            such as ``"false"`` are parsed, never taken as truthy.
+        **options: see :class:`~animus3d_io.formats.ply_options.PlyWriteOptions` (``ascii``, ``frame``);
+            strings such as ``"false"`` are parsed, never taken as truthy.
 
     Raises:
         OptionError: an unknown option or a value that does not fit (names the valid options).
@@ -276,6 +324,7 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
         warnings.warn(f"{path}: a single PLY holds only the canonical splats; the motion "
                       f"({asset.motion.kind}) is not written. Save to a folder (format 'ply-sequence') "
                       "to keep it.", stacklevel=3)
+    asset = in_ply_frame(asset.replace(motion=None), opts.frame)
     write_splats(asset.splats, stage.reserve(path), asset.metadata, ascii=opts.ascii)
 
 

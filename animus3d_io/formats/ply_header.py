@@ -167,14 +167,15 @@ def read_header(path: str | Path) -> PlyHeader:
         else:
             raw, nxt = head[pos:nl], nl + 1
         lineno += 1
+        if lineno == 1 and raw.strip() != b"ply":  # never echo the bytes of a file that is not a PLY
+            raise FormatError("not a PLY file: its first line is not 'ply' (the PLY magic)", path=path)
         try:
             text = raw.rstrip(b"\r").decode("ascii")
         except UnicodeDecodeError:
             raise _header_error(path, lineno, raw[:40], "not ASCII text; is this a PLY file?") from None
         words = text.split()
         if lineno == 1:
-            if text.strip() != "ply":
-                raise FormatError(f"not a PLY file: the first line is {text[:40]!r}, not 'ply'", path=path)
+            pass
         elif not words:
             pass
         elif words[0] == "end_header":
@@ -301,8 +302,36 @@ def layout_errors(header: PlyHeader, path: Path) -> tuple[SplatLayout | None, li
     return SplatLayout(vertex, degree, core, extras), []
 
 
+def parsed_whole(header: PlyHeader) -> bool:
+    """True when the body is parsed by plyfile, which reads (and allocates) every element, not just ``vertex``."""
+    return header.encoding == "ascii" or not header.elements or header.elements[0].name != ELEMENT
+
+
 def size_errors(header: PlyHeader, path: Path, file_size: int) -> list[FormatError]:
-    """Check the declared row counts against the file length, before anything is allocated."""
+    """Check the declared row counts against the file length, before anything is allocated.
+
+    The elements up to ``vertex`` are always checked; when the whole body is parsed
+    (:func:`parsed_whole`: ASCII, or ``vertex`` not first), every element after it too.
+    """
+    errors = _vertex_size_errors(header, path, file_size)
+    if errors or not parsed_whole(header):
+        return errors
+    used = 0
+    for element in header.elements:
+        row = _min_row_bytes(element, header.encoding)
+        left = max(file_size - header.body_offset - used, 0)
+        if element.count * row > left:
+            kind = "ASCII" if header.encoding == "ascii" else "binary"
+            return [FormatError(
+                f"the header declares {element.count} rows but the {left} bytes left in the file after the rows "
+                f"before it can hold at most {left // max(row, 1)} {kind} rows of {len(element.properties)} "
+                f"value(s); the whole body is parsed, so the count is refused before anything is allocated",
+                path=path, element=element.name, value=element.count)]
+        used += element.count * row
+    return []
+
+
+def _vertex_size_errors(header: PlyHeader, path: Path, file_size: int) -> list[FormatError]:
     available = file_size - header.body_offset
     before = 0  # bytes (a lower bound when lists are involved) needed before the vertex rows
     for element in header.elements:

@@ -13,6 +13,10 @@ from typing import ClassVar, Literal
 from ..frame import CoordinateFrame
 from ..options import FormatOptions
 
+PlyFrame = Literal["RDF", "asset"]
+"""Where a PLY writer puts the data: ``RDF`` (the 3DGS convention every PLY consumer assumes) or ``asset``
+(the asset's own frame, unchanged)."""
+
 
 @dataclass(frozen=True)
 class PlyWriteOptions(FormatOptions):
@@ -21,12 +25,17 @@ class PlyWriteOptions(FormatOptions):
     Attributes:
         ascii: write text rows (format ascii 1.0) instead of binary little-endian; the values are
             the same (9 significant digits for float32).
+        frame: the coordinate frame the file holds. RDF (default): x right, y down, z forward, the
+            COLMAP/3DGS convention that every PLY consumer (SuperSplat, Spark, splat-transform, trainers)
+            assumes; positions, rotations, SH and nx/ny/nz normals are rotated into it. asset: the asset's
+            own frame, unchanged, for our own reader. Either way a comment line records the frame written.
     """
 
     FORMAT: ClassVar[str] = "PLY"
     ROLE: ClassVar[str] = "writer"
 
     ascii: bool = False
+    frame: PlyFrame = "RDF"
 
 
 @dataclass(frozen=True)
@@ -50,12 +59,17 @@ class PlySequenceWriteOptions(FormatOptions):
 
     Attributes:
         ascii: write every PLY (canonical and frames) as ASCII instead of binary little-endian.
+        frame: the coordinate frame of every PLY and of the manifest. RDF (default): the COLMAP/3DGS
+            convention that every PLY consumer assumes; positions, rotations, SH and nx/ny/nz normals
+            are rotated into it. asset: the asset's own frame, unchanged. The manifest and each file's
+            comment record the frame written.
     """
 
     FORMAT: ClassVar[str] = "PLY sequence"
     ROLE: ClassVar[str] = "writer"
 
     ascii: bool = False
+    frame: PlyFrame = "RDF"
 
 
 @dataclass(frozen=True)

@@ -243,19 +243,36 @@ def decode(path: Path, header: PlyHeader, layout: SplatLayout, collect: bool) ->
                                       row_dtype.itemsize)
                 decoder.feed(start, buf[:size].view(row_dtype))
         return decoder
-    data = plyfile_vertices(path)
+    data = plyfile_vertices(path, header)
     decoder = Decoder(layout, data.dtype, len(data), path, collect)
     for start in range(0, len(data), decoder.rows):
         decoder.feed(start, data[start:start + decoder.rows])
     return decoder
 
 
-def plyfile_vertices(path: Path) -> np.ndarray:
+def non_ascii_error(path: Path, header: PlyHeader) -> FormatError:
+    """The located error for the first non-ASCII byte of an ASCII body: its element, row and offset."""
+    body = np.fromfile(path, np.uint8, offset=header.body_offset)
+    at = int(np.argmax(body >= 0x80)) if body.size and body.max() >= 0x80 else 0
+    row = int(np.count_nonzero(body[:at] == 0x0A))  # rows are lines
+    element, index = None, row
+    for e in header.elements:
+        if index < e.count:
+            element = e.name
+            break
+        index -= e.count
+    return FormatError(f"byte {int(body[at]):#04x} at offset {header.body_offset + at} is not ASCII; an ASCII PLY "
+                       "body holds only ASCII numbers", path=path, element=element, index=index)
+
+
+def plyfile_vertices(path: Path, header: PlyHeader) -> np.ndarray:
     """The vertex rows parsed by plyfile (ASCII, or binary files with list elements first)."""
     from plyfile import PlyData, PlyElementParseError, PlyHeaderParseError
 
     try:
         data = PlyData.read(str(path))[ELEMENT].data  # a path: plyfile closes its own text wrapper
+    except UnicodeDecodeError:  # an ASCII body with a non-ASCII byte: plyfile cannot say where
+        raise non_ascii_error(path, header) from None
     except PlyElementParseError as exc:
         raise FormatError(exc.message, path=path, element=exc.element.name if exc.element else None,
                           index=exc.row, attribute=exc.prop.name if exc.prop else None) from None

@@ -29,12 +29,14 @@ from ..asset import Metadata, SplatAsset
 from ..atomic import Stage
 from ..errors import FormatError, Problem
 from ..frame import CoordinateFrame, as_frame
+from ..json_text import loads as json_loads
 from ..motion import BakedMotion
 from ..progress import progress
 from ..splats import Splats
 from . import ply
 from .foreign import sog_meta_error
 from .ply_options import PlySequenceReadOptions, PlySequenceWriteOptions
+from .value_checks import check_metadata
 
 MANIFEST = "sequence.json"
 CANONICAL = "canonical.ply"
@@ -61,12 +63,17 @@ def check_manifest(data: Any, manifest: Path) -> None:
     """
     from jsonschema import Draft202012Validator
 
-    errors = sorted(Draft202012Validator(_schema()).iter_errors(data), key=lambda e: list(e.absolute_path))
+    errors = sorted(Draft202012Validator(_schema()).iter_errors(data), key=lambda e: list(map(str, e.absolute_path)))
     if errors:
         err = errors[0]
         pointer = "".join(f"/{p}" for p in err.absolute_path) or "/"
         more = f" ({len(errors)} schema errors in all)" if len(errors) > 1 else ""
-        raise FormatError(f"at JSON pointer {pointer!r}: {err.message}{more}", path=manifest)
+        message = err.message
+        if len(message) > 200:  # jsonschema quotes the value: shorten the quote, keep the reason
+            quoted = repr(err.instance)
+            message = message.replace(quoted, quoted[:40] + "…" + quoted[-8:]) if quoted in message else message
+            message = message if len(message) <= 300 else message[:297] + "..."
+        raise FormatError(f"at JSON pointer {pointer!r}: {message}{more}", path=manifest)
     frames = data["frames"]
     for k in range(1, len(frames)):
         if not frames[k]["time"] > frames[k - 1]["time"]:
@@ -98,8 +105,8 @@ def _locate(path: Path) -> tuple[Path, Path]:
         sog = path / SOG_META
         if not manifest.exists() and sog.is_file():
             try:
-                error = sog_meta_error(json.loads(sog.read_text(encoding="utf-8")), sog)
-            except (OSError, ValueError):  # not JSON (ValueError covers UnicodeDecodeError): not SOG either
+                error = sog_meta_error(json_loads(sog.read_bytes(), path=sog), sog)
+            except (OSError, ValueError):  # not JSON (FormatError is a ValueError): not SOG either
                 error = None
             if error is not None:
                 raise error
@@ -114,29 +121,47 @@ def _locate(path: Path) -> tuple[Path, Path]:
 
 
 def _load_json(manifest: Path) -> Any:
-    """The parsed manifest; a PlayCanvas SOG ``meta.json`` is refused here, before the schema check."""
-    try:
-        with open(manifest, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
-                          path=manifest) from None
-    except UnicodeDecodeError as exc:
-        raise FormatError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path=manifest) from None
+    """The parsed manifest; a PlayCanvas SOG ``meta.json`` is refused here, before the schema check.
+
+    Parsed by :func:`animus3d_io.json_text.loads`: ``NaN``, ``Infinity`` and numbers beyond float64 (fps,
+    meters_per_unit, time_range, frame times), integers beyond 64 bits and deep nesting are refused with
+    their JSON pointer.
+    """
+    data = json_loads(manifest.read_bytes(), path=manifest)
     sog = sog_meta_error(data, manifest)
     if sog is not None:
         raise sog
     return data
 
 
+def _inside(folder: Path, name: str, manifest: Path, pointer: str, what: str) -> Path:
+    """``folder / name`` when it is a file whose real path (symbolic links followed) lies in ``folder``.
+
+    Raises:
+        FormatError: no such file, a name the file system refuses (too long …), or a link that leads
+            out of the folder, as glTF buffer URIs that escape are refused.
+    """
+    target = folder / name
+    try:
+        real, home, present = target.resolve(), folder.resolve(), target.is_file()
+    except OSError as exc:  # ENAMETOOLONG, ELOOP …: the name cannot be a file of this folder
+        raise FormatError(f"at JSON pointer {pointer!r}: {what}: not a usable file name ({exc.strerror})",
+                          path=manifest, value=name) from None
+    if not present:
+        raise FormatError(f"at JSON pointer {pointer!r}: {what} is missing: no such file in {folder}",
+                          path=manifest, value=name)
+    if not real.is_relative_to(home):
+        raise FormatError(f"at JSON pointer {pointer!r}: {what} is a link to a file outside the sequence folder; "
+                          "every file of a sequence must lie in its folder", path=manifest, value=name)
+    return target
+
+
 def _check_files(folder: Path, manifest: Path, data: dict[str, Any]) -> None:
     for k, entry in enumerate(data["frames"]):
-        if not (folder / entry["file"]).is_file():
-            raise FormatError(f"at JSON pointer '/frames/{k}/file': frame {k} is missing: no such file in "
-                              f"{folder}", path=manifest, value=entry["file"])
+        _inside(folder, entry["file"], manifest, f"/frames/{k}/file", f"frame {k}")
     canonical = data.get("canonical")
-    if canonical is not None and not (folder / canonical).is_file():
-        raise FormatError(f"at JSON pointer '/canonical': no such file in {folder}", path=manifest, value=canonical)
+    if canonical is not None:
+        _inside(folder, canonical, manifest, "/canonical", "the canonical")
     listed = {e["file"] for e in data["frames"]} | {canonical}
     extra = sorted(p.name for p in folder.iterdir() if _FRAME_FILE.match(p.name) and p.name not in listed)
     if extra:
@@ -269,11 +294,12 @@ def _metadata(data: dict[str, Any], folder: Path, frame: Any) -> Metadata:
     provenance = dict(data.get("provenance", {}))
     provenance.update(source=str(folder), format="ply-sequence")
     tr = data.get("time_range")
-    return Metadata(
+    md = Metadata(
         name=data.get("name", folder.name), fps=data["fps"], time_range=None if tr is None else tuple(tr),
         frame=as_frame(frame if frame is not None else data.get("frame", "RDF")),
         meters_per_unit=data.get("meters_per_unit", 1.0),
         color_space=data.get("color_space", "srgb_rec709_display"), provenance=provenance)
+    return check_metadata(md, path=folder / MANIFEST, attribute="manifest")
 
 
 def _refuse_foreign_folder(path: Path) -> None:
@@ -312,7 +338,9 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
             previous sequence.
         stage: the save's :class:`~animus3d_io.atomic.Stage`.
         **options: see :class:`~animus3d_io.formats.ply_options.PlySequenceWriteOptions` (``ascii``:
-            write ASCII PLY files); strings such as ``"false"`` are parsed, never taken as truthy.
+            write ASCII PLY files; ``frame``: ``"RDF"``, the default, rotates the canonical and every
+            frame into the COLMAP frame that PLY consumers assume, SH included, and ``"asset"`` keeps
+            the asset's own); strings such as ``"false"`` are parsed, never taken as truthy.
 
     Raises:
         OptionError: an unknown option or a value that does not fit (names the valid options).
@@ -322,15 +350,16 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     opts = PlySequenceWriteOptions.parse(options, path=path)
     ascii = opts.ascii
     _refuse_foreign_folder(path)
-    md = asset.metadata
     baked = asset.baked_motion()
     times = np.zeros(0) if baked is None else baked.times
-    fps = _fps(md, times)
+    fps = _fps(asset.metadata, times)
     if asset.motion is not None and not isinstance(asset.motion, BakedMotion):
         rate = f"{fps:g} fps" if fps else "irregular times"
         warnings.warn(f"{path}: the {asset.motion.kind!r} motion was baked to {baked.num_frames} frames "
                       f"({rate}) for the PLY sequence; the motion itself "
                       "is not stored", stacklevel=3)
+    asset = ply.in_ply_frame(asset.replace(motion=baked), opts.frame)  # baked first: a baked motion turns exactly
+    baked, md = asset.motion, asset.metadata
     manifest: dict[str, Any] = {
         "format": FORMAT_ID, "version": 1, "name": md.name, "fps": fps, "frame": md.frame.code,
         "color_space": md.color_space, "meters_per_unit": float(md.meters_per_unit), "canonical": CANONICAL,

@@ -57,6 +57,8 @@ class UsdReadOptions(FormatOptions):
             under the default prim, else the first anywhere, else a Points prim.
         bake_xform: apply the prim's local-to-world transform (a similarity) to the splats; when
             false a non-identity transform is ignored with a warning.
+        isolate: read in a child process, so that a crash of OpenUSD's parser on a corrupt or hostile
+            file becomes a located error instead of killing the caller (costs a process start).
     """
 
     FORMAT: ClassVar[str] = "USD"
@@ -64,3 +66,4 @@ class UsdReadOptions(FormatOptions):
 
     prim_path: str | None = None
     bake_xform: bool = False
+    isolate: bool = False

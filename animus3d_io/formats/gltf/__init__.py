@@ -29,7 +29,7 @@ def sniff(head: bytes, path: Path) -> bool:
     try:
         with open(path, "rb") as fh:
             doc = json.loads(fh.read().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+    except (OSError, ValueError, RecursionError):  # not UTF-8 or not JSON (ValueError covers both), or too deep
         return False
     return isinstance(doc, dict) and isinstance(doc.get("asset"), dict) and "version" in doc["asset"]
 

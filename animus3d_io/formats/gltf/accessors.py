@@ -1,8 +1,11 @@
 """Bounds-checked reading of glTF accessors (every component type, normalized, strided, sparse).
 
 Nothing here trusts a size field: every ``byteLength``, ``byteOffset``, ``count`` and
-``byteStride`` is checked against the real buffer before a byte is sliced, and each failure is a
-:class:`~animus3d_io.errors.FormatError` naming the file, the accessor or bufferView and the value.
+``byteStride`` is checked against the real buffer before a byte is sliced or an array allocated,
+and each failure is a :class:`~animus3d_io.errors.FormatError` naming the file, the accessor or
+bufferView and the value. An accessor without a ``bufferView`` (all zeros, or a sparse base) holds
+no bytes of its own, so its ``count`` is checked against what the file's buffers could give values
+to (:data:`MIN_VERTEX_BYTES` each), never allocated first.
 """
 
 from __future__ import annotations
@@ -26,6 +29,10 @@ COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UN
                    5125: "UNSIGNED_INT", 5126: "FLOAT"}
 TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 NORMALIZED_DIVISORS = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
+MIN_VERTEX_BYTES = 4
+"""Fewest bytes one vertex takes in a vertex attribute (glTF aligns each element to 4 bytes)."""
+MIN_ZERO_ACCESSOR_COUNT = 1 << 16
+"""An accessor without a bufferView may always have this many elements, however small the buffers."""
 
 
 def dequantize(raw: np.ndarray, component_type: int, normalized: bool) -> np.ndarray:
@@ -57,6 +64,8 @@ class AccessorReader:
         self.doc = doc
         self.buffers = buffers
         self.path = path
+        self.max_zero_count = max(sum(len(b) for b in buffers) // MIN_VERTEX_BYTES, MIN_ZERO_ACCESSOR_COUNT)
+        """Most elements an accessor without a bufferView may declare (see the module docstring)."""
 
     def _err(self, element: str, message: str, value: Any = None, attribute: str | None = None) -> FormatError:
         return FormatError(message, path=self.path, element=element, attribute=attribute, value=value,
@@ -146,7 +155,7 @@ class AccessorReader:
             raise self._err(where, "matrix accessors are not used by splat attributes", atype, "type")
         elem = dtype.itemsize * ncomp
         offset = acc.get("byteOffset", 0)
-        if not isinstance(offset, int) or offset < 0 or offset % dtype.itemsize:
+        if not isinstance(offset, int) or isinstance(offset, bool) or offset < 0 or offset % dtype.itemsize:
             raise self._err(where, f"byteOffset must be a non-negative multiple of {dtype.itemsize}", offset,
                             "byteOffset")
         if "bufferView" in acc:
@@ -171,6 +180,10 @@ class AccessorReader:
         else:
             if offset:
                 raise self._err(where, "byteOffset given without a bufferView", offset, "byteOffset")
+            if count > self.max_zero_count:
+                raise self._err(where, f"count {count} without a bufferView: such an accessor is all zeros, and "
+                                f"this file's buffers can give values to at most {self.max_zero_count} vertices "
+                                f"({MIN_VERTEX_BYTES} bytes each), so the count cannot be right", count, "count")
             arr = np.zeros((count, ncomp), dtype=dtype)
         sparse = acc.get("sparse")
         if sparse is not None:
@@ -182,7 +195,7 @@ class AccessorReader:
         if not isinstance(sparse, dict):
             raise self._err(where, "must be a JSON object", type(sparse).__name__)
         n = sparse.get("count")
-        if not isinstance(n, int) or not 1 <= n <= arr.shape[0]:
+        if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= arr.shape[0]:
             raise self._err(where, f"count must be in 1..{arr.shape[0]}", n, "count")
         idx_info, val_info = sparse.get("indices"), sparse.get("values")
         if not isinstance(idx_info, dict) or not isinstance(val_info, dict):
@@ -203,8 +216,10 @@ class AccessorReader:
     def _packed(self, info: dict, dtype: np.dtype, count: int, ncomp: int, where: str) -> np.ndarray:
         data, _ = self.buffer_view(info.get("bufferView"))
         offset = info.get("byteOffset", 0)
+        if not isinstance(offset, int) or isinstance(offset, bool):
+            raise self._err(where, "byteOffset must be an integer", offset, "byteOffset")
         need = offset + count * ncomp * dtype.itemsize
-        if not isinstance(offset, int) or offset < 0 or offset % dtype.itemsize or need > len(data):
+        if offset < 0 or offset % dtype.itemsize or need > len(data):
             raise self._err(where, f"byteOffset {offset} + {count} elements runs past the bufferView "
                             f"({len(data)} bytes)", offset, "byteOffset")
         return np.frombuffer(data, dtype=dtype, count=count * ncomp, offset=offset).reshape(count, ncomp).copy()

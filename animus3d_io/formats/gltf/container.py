@@ -19,6 +19,7 @@ from urllib.parse import quote, unquote, urlparse
 import numpy as np
 
 from ...errors import FormatError
+from ...json_text import loads as json_loads
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -36,8 +37,8 @@ def parse_glb(data: memoryview, path: Path) -> tuple[dict[str, Any], memoryview 
         raise FormatError(f"file is {len(data)} bytes; a GLB needs at least a 12-byte header and a chunk header",
                           path=path, element="header", value=len(data))
     magic, version, length = struct.unpack_from("<4sII", data, 0)
-    if magic != GLB_MAGIC:
-        raise FormatError("not a GLB file (magic must be b'glTF')", path=path, element="header", value=bytes(magic))
+    if magic != GLB_MAGIC:  # the bytes of a file that is not ours are never echoed
+        raise FormatError("not a GLB file (it does not start with the magic b'glTF')", path=path, element="header")
     if version != 2:
         raise FormatError("only GLB version 2 is supported", path=path, element="header", attribute="version",
                           value=version)
@@ -61,11 +62,12 @@ def parse_glb(data: memoryview, path: Path) -> tuple[dict[str, Any], memoryview 
 
 
 def parse_json(raw: bytes | memoryview, path: Path) -> dict[str, Any]:
-    """The glTF JSON document; FormatError on invalid UTF-8/JSON or a non-object."""
-    try:
-        doc = json.loads(bytes(raw).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"invalid JSON: {exc}", path=path, element="json") from exc
+    """The glTF JSON document; FormatError on invalid UTF-8/JSON or a non-object.
+
+    Parsed by :func:`animus3d_io.json_text.loads`: deep nesting, NaN/Infinity, numbers beyond float64
+    and integers beyond 64 bits are refused with their JSON pointer.
+    """
+    doc = json_loads(raw, path=path, element="json")
     if not isinstance(doc, dict):
         raise FormatError("the glTF JSON must be an object", path=path, element="json", value=type(doc).__name__)
     return doc

@@ -9,7 +9,7 @@ their node transforms applied, and a morph-weight animation on a splat node beco
 
 from __future__ import annotations
 
-import json
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -24,10 +24,11 @@ from ...motion import BakedMotion
 from ...quaternions import quat_to_matrix
 from ...splats import Splats
 from ...transforms import Similarity, TransformedMotion, convert_frame, transform_asset, untransform_baked
+from ..value_checks import check_metadata, check_values
 from .accessors import AccessorReader
 from .animation import flipbook_keyframes, morph_motion, weights_keyframes
 from .container import read_document
-from .names import KHR, KNOWN_EXTENSIONS, VENDOR
+from .names import KHR, KNOWN_EXTENSIONS, OPACITY, SCALE, VENDOR
 from .options import GltfReadOptions
 from .primitive import PrimitiveData, decode_primitive, decode_targets
 
@@ -112,6 +113,8 @@ def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray |
          "POSITION", "not finite"),
         (_maybe_finite(p.sh), lambda: ~np.all(np.isfinite(p.sh), axis=(1, 2)), p.sh[:, 0],
          "KHR_gaussian_splatting:SH_DEGREE_*", "not finite"),
+        (_maybe_finite(p.scales), lambda: ~np.all(np.isfinite(p.scales), axis=1), p.scales,
+         "KHR_gaussian_splatting:SCALE", "not finite"),
         (p.scales.min() >= 0, lambda: ~np.all(p.scales >= 0, axis=1), p.scales, "KHR_gaussian_splatting:SCALE",
          "σ must be ≥ 0"),
         (p.opacities.min() >= 0 and p.opacities.max() <= 1, lambda: ~((p.opacities >= 0) & (p.opacities <= 1)),
@@ -148,11 +151,29 @@ def _xyzw_frames_to_wxyz(q: np.ndarray, path: Path) -> np.ndarray:
     return unit
 
 
+def _vendor_shape(spec: Any, path: Path, where: str) -> tuple[int, ...]:
+    """The ``shape`` of one of our vendor arrays: at most 8 non-negative integers."""
+    shape = spec.get("shape", []) if isinstance(spec, dict) else None
+    if not isinstance(shape, list) or len(shape) > 8 or \
+            not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape):
+        raise FormatError("shape must be a list of at most 8 non-negative integers", path=path, element=where,
+                          attribute="shape", value=shape)
+    return tuple(shape)
+
+
 def _vendor_arrays(reader: AccessorReader, spec: dict[str, Any], where: str, dtype: str | None) -> np.ndarray:
+    shape = _vendor_shape(spec, reader.path, where)
     data, _ = reader.buffer_view(spec.get("bufferView"))
-    dt = np.dtype(spec.get("dtype", dtype))
-    shape = tuple(int(s) for s in spec.get("shape", []))
-    need = int(np.prod(shape)) * dt.itemsize
+    text = spec.get("dtype", dtype)
+    try:
+        dt = np.dtype(text)
+    except TypeError:
+        raise FormatError("dtype is not a numpy dtype string", path=reader.path, element=where, attribute="dtype",
+                          value=text) from None
+    if dt.hasobject or dt.itemsize == 0:
+        raise FormatError("dtype must be a plain numeric type", path=reader.path, element=where, attribute="dtype",
+                          value=text)
+    need = math.prod(shape) * dt.itemsize
     if need != len(data):
         raise FormatError(f"shape {list(shape)} of {dt} needs {need} bytes, the bufferView has {len(data)}",
                           path=reader.path, element=where, value=list(shape))
@@ -160,11 +181,18 @@ def _vendor_arrays(reader: AccessorReader, spec: dict[str, Any], where: str, dty
 
 
 def _field_motion(reader: AccessorReader, spec: dict[str, Any], baked: BakedMotion | None) -> Any:
-    from ...field import FieldMotion, MotionField, MotionFieldConfig
+    from ...field import FieldMotion, MotionField
+    from ...field.storage import check_parameter_count, config_from_json
 
-    arrays = {name: _vendor_arrays(reader, s, f"{VENDOR}.motionField.arrays[{name!r}]", "<f4").astype(np.float32)
-              for name, s in spec.get("arrays", {}).items()}
-    config = MotionFieldConfig.from_json(json.loads(json.dumps(spec["config"])))
+    where = f"extensions.{VENDOR}.motionField"
+    specs = spec.get("arrays", {})
+    if not isinstance(specs, dict) or not isinstance(spec.get("config"), dict):
+        raise FormatError("needs a 'config' object and an 'arrays' object", path=reader.path, element=where)
+    config = config_from_json(spec["config"], str(reader.path), f"{where}.config")
+    shapes = {name: _vendor_shape(s, reader.path, f"{where}.arrays[{name!r}]") for name, s in specs.items()}
+    check_parameter_count(config, shapes, str(reader.path), f"{where}.config")  # before any array is read
+    arrays = {name: _vendor_arrays(reader, s, f"{where}.arrays[{name!r}]", "<f4").astype(np.float32)
+              for name, s in specs.items()}
     matrix = np.asarray(spec.get("matrix", np.eye(4).reshape(-1)), dtype=np.float64).reshape(4, 4)
     sim = Similarity.from_matrix(matrix)
     if baked is not None and not sim.is_identity:
@@ -206,7 +234,8 @@ def _read_ours(reader: AccessorReader, vendor: dict[str, Any]) -> SplatAsset:
               for name, s in vendor.get("extras", {}).items()}
     if extras:
         splats = splats.replace(extras=extras)
-    md = Metadata.from_json(vendor.get("metadata", {})).replace(frame=GLTF)
+    md = check_metadata(Metadata.from_json(vendor.get("metadata", {})), path=path, element=f"extensions.{VENDOR}",
+                        attribute="metadata").replace(frame=GLTF)
     asset = SplatAsset(splats, motion, md)
     if "motionField" in vendor:
         asset = asset.replace(motion=_field_motion(reader, vendor["motionField"], motion))
@@ -218,6 +247,9 @@ def _exact_times(anim: dict[str, Any], times: np.ndarray, path: Path) -> np.ndar
     if exact is None:
         return times
     exact = np.asarray(exact, dtype=np.float64)
+    if exact.ndim != 1 or not np.all(np.isfinite(exact)):
+        raise FormatError("frameTimes must be a list of finite numbers", path=path,
+                          element=f"extensions.{VENDOR}.animation", attribute="frameTimes")
     if exact.shape != times.shape:
         raise FormatError(f"frameTimes has {exact.size} entries but the animation has {times.size} keyframes",
                           path=path, element=f"extensions.{VENDOR}.animation", attribute="frameTimes",
@@ -234,11 +266,37 @@ def _read_morph(reader: AccessorReader, prim: dict[str, Any], base: PrimitiveDat
     if keys is None:
         return None
     times, weights = keys
+    _check_keyframes(times, weights, reader.path, node)
     motion, quats = morph_motion(base, targets, times, weights)
     times = _exact_times(anim or {}, times, reader.path)
+    _check_morphed(motion, reader.path, where)
     return BakedMotion(times=times, offsets=motion.offsets,
                        quats=None if quats is None else _xyzw_frames_to_wxyz(quats, reader.path),
                        scales=motion.scales, opacities=motion.opacities)
+
+
+def _check_keyframes(times: np.ndarray, weights: np.ndarray, path: Path, node: int) -> None:
+    """Keyframe times finite and strictly increasing, weights finite."""
+    where = f"animation of nodes[{node}].weights"
+    check_values(times, "finite", path=path, element=where, attribute="input")
+    check_values(weights, "finite", path=path, element=where, attribute="output")
+    step = np.diff(times)
+    if step.size and not np.all(step > 0):
+        k = int(np.argmax(~(step > 0))) + 1
+        raise FormatError("keyframe times must be strictly increasing", path=path, element=where, index=k,
+                          attribute="input", value=float(times[k]))
+
+
+def _check_morphed(motion: BakedMotion, path: Path, where: str) -> None:
+    """Every morphed frame's values: finite offsets, σ finite and ≥ 0, α in [0, 1] (quaternions are checked
+    when they are normalised)."""
+    for k in range(motion.num_frames):
+        at = f"keyframe {k} (morph targets)"
+        check_values(motion.offsets[k], "finite", path=path, element=where, attribute="POSITION", at=at)
+        if motion.scales is not None:
+            check_values(motion.scales[k], "scale", path=path, element=where, attribute=SCALE, at=at)
+        if motion.opacities is not None:
+            check_values(motion.opacities[k], "opacity", path=path, element=where, attribute=OPACITY, at=at)
 
 
 def _read_flipbook(reader: AccessorReader, anim: dict[str, Any], base: PrimitiveData, splats: Splats) -> BakedMotion:
@@ -267,9 +325,14 @@ def _read_flipbook(reader: AccessorReader, anim: dict[str, Any], base: Primitive
         on = flipbook_keyframes(reader, anim.get("animation"), node)
         times.append(np.nan if on is None or on.size == 0 else on[0])
     changing = set(anim.get("changing", ["means", "quats", "scales", "opacities"]))
-    raw_times = np.asarray(times, dtype=np.float64)
+    exact = _exact_times(anim, np.asarray(times, dtype=np.float64), path)
+    where = f"extensions.{VENDOR}.animation"
+    check_values(exact, "finite", path=path, element=where, attribute="frameTimes (or the frame nodes' keyframes)")
+    if exact.size > 1 and not np.all(np.diff(exact) > 0):
+        raise FormatError("frame times must be strictly increasing", path=path, element=where,
+                          attribute="frameTimes", value=exact[:8].tolist())
     return BakedMotion(
-        times=_exact_times(anim, raw_times, path),
+        times=exact,
         offsets=np.stack(offsets),
         quats=np.stack(quats) if "quats" in changing else None,
         scales=np.stack(scales) if "scales" in changing else None,
@@ -338,9 +401,10 @@ def read(path: Path, frame: str | CoordinateFrame | None = None, **options: Any)
         return _read(path, opts.frame)
     except FormatError:
         raise
-    except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:
+    except (KeyError, TypeError, AttributeError, IndexError, ValueError, ArithmeticError, RecursionError) as exc:
         # a JSON value of the wrong kind somewhere the checks do not look: still a located error
-        raise FormatError(f"malformed glTF structure ({type(exc).__name__}: {exc})", path=path,
+        text = " ".join(str(exc).split())[:200]
+        raise FormatError(f"malformed glTF structure ({type(exc).__name__}: {text})", path=path,
                           element="json") from exc
 
 

@@ -8,11 +8,19 @@ field is stored as plain namespaced attributes (see :mod:`.field_schema`).
 
 Public hooks (the format-table contract): :func:`read`, :func:`write`, :func:`validate_file`,
 :func:`describe`. Layout and rules: ``docs/formats/usd.md``.
+
+The splat schema (``UsdVol.ParticleField3DGaussianSplat``) first shipped in usd-core 26.3: importing
+this package, and every write, calls :func:`check_usd_version`, which names the installed version and
+the one required instead of failing later with an ``AttributeError`` deep inside the writer.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+from .layout import MIN_USD_VERSION, check_usd_version
+
+check_usd_version()  # before anything touches the splat schema: a clear error on usd-core < 26.3
 
 
 def _schema_dir() -> Path:
@@ -41,4 +49,4 @@ from .reader import describe, read  # noqa: E402
 from .validator import validate_file  # noqa: E402
 from .writer import write  # noqa: E402
 
-__all__ = ["SCHEMA_REGISTERED", "describe", "read", "validate_file", "write"]
+__all__ = ["MIN_USD_VERSION", "SCHEMA_REGISTERED", "check_usd_version", "describe", "read", "validate_file", "write"]

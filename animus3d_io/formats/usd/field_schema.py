@@ -21,12 +21,14 @@ to load USD). Readers that know neither still see the baked time samples.
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, Vt
 
 from ...errors import FormatError
+from ...json_text import loads as json_loads
 from ...motion import BakedMotion, Motion
 from .layout import (
     FIELD_ARRAY_NAMES,
@@ -104,32 +106,46 @@ def has_field(prim: Usd.Prim) -> bool:
 def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion:
     """The motion field stored on ``prim``, with ``baked`` (in the stage's frame) as its cache.
 
+    The config is checked (schema, bounds) and the number of values it implies is compared with the
+    shapes recorded beside the arrays before any array is read.
+
     Raises:
-        FormatError: the config is not JSON, an array is missing, or its size disagrees with
-            the shape recorded next to it.
+        FormatError: the config is not JSON or not a valid config, an array is missing, or its size
+            disagrees with the shape recorded next to it or with the config.
     """
     from ... import field as field_module  # the field model; imported only when a file has one
+    from ...field.storage import check_parameter_count, config_from_json
 
     where = str(prim.GetPath())
     text = prim.GetAttribute(FIELD_CONFIG).Get()
-    try:
-        config = field_module.MotionFieldConfig.from_json(json.loads(text))
-    except (ValueError, TypeError, KeyError) as exc:
-        raise FormatError(f"motion-field config is not a valid MotionFieldConfig JSON ({exc})",
-                          path=source, element=where, attribute=FIELD_CONFIG, value=str(text)[:60]) from exc
-    arrays: dict[str, np.ndarray] = {}
+    if not isinstance(text, str):
+        raise FormatError(f"the motion-field config must be a JSON string, not {type(text).__name__}", path=source,
+                          element=where, attribute=FIELD_CONFIG)
+    data = json_loads(text, path=source, what="motion-field config", element=where, attribute=FIELD_CONFIG)
+    config = config_from_json(data, source, FIELD_CONFIG)
+    attrs: list[tuple[str, str, Usd.Attribute, tuple[int, ...] | None]] = []
     for attr in prim.GetAttributes():
         full = attr.GetName()
         if not full.startswith(FIELD_ARRAY_PREFIX):
             continue
+        if attr.GetTypeName() != Sdf.ValueTypeNames.FloatArray:
+            raise FormatError(f"type {str(attr.GetTypeName())!r}: motion-field arrays are float[]", path=source,
+                              element=where, attribute=full)
         name = attr.GetCustomDataByKey(KEY_NAME) or full[len(FIELD_ARRAY_PREFIX):]
         shape_value = attr.GetCustomDataByKey(KEY_SHAPE)
+        shape = _recorded_shape(shape_value, source, where, full)
+        attrs.append((str(name), full, attr, shape))
+    recorded = {name: shape for name, _, _, shape in attrs if shape is not None}
+    if len(recorded) == len(attrs):  # every shape known: compare before reading a value
+        check_parameter_count(config, recorded, source, FIELD_CONFIG)
+    arrays: dict[str, np.ndarray] = {}
+    for name, full, attr, recorded_shape in attrs:
         flat = from_vt(attr.Get(), "float[]")
-        shape = tuple(int(s) for s in shape_value) if shape_value is not None else (flat.size,)
-        if int(np.prod(shape)) != flat.size:
+        shape = recorded_shape if recorded_shape is not None else (flat.size,)
+        if math.prod(shape) != flat.size:
             raise FormatError(f"holds {flat.size} floats but its recorded shape {list(shape)} needs "
-                              f"{int(np.prod(shape))}", path=source, element=where, attribute=full, value=flat.size)
-        arrays[str(name)] = np.array(flat, dtype=np.float32).reshape(shape)
+                              f"{math.prod(shape)}", path=source, element=where, attribute=full, value=flat.size)
+        arrays[name] = np.array(flat, dtype=np.float32).reshape(shape)
     expected = prim.GetAttribute(FIELD_ARRAY_NAMES).Get() if prim.GetAttribute(FIELD_ARRAY_NAMES) else None
     if expected is not None:
         missing = [n for n in expected if n not in arrays]
@@ -137,6 +153,7 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
             raise FormatError("motion-field array listed in arrayNames is missing", path=source, element=where,
                               attribute=FIELD_ARRAY_PREFIX + identifier(missing[0]), value=missing[0])
         arrays = {n: arrays[n] for n in expected}
+    check_parameter_count(config, {k: a.shape for k, a in arrays.items()}, source, FIELD_CONFIG)
     field = field_module.MotionField(config, arrays, source=source)
     transform_attr = prim.GetAttribute(FIELD_TRANSFORM)
     if transform_attr and transform_attr.HasAuthoredValue():
@@ -147,3 +164,17 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
         inner_baked = None if baked is None else untransform_baked(baked, sim)  # quaternion signs kept
         return TransformedMotion(field_module.FieldMotion(field, inner_baked), sim)
     return field_module.FieldMotion(field, baked)
+
+
+def _recorded_shape(value: Any, source: str, where: str, attribute: str) -> tuple[int, ...] | None:
+    """The ``animus3d:shape`` customData of a field array: a list of 0..2³¹ integers, or None when absent."""
+    if value is None:
+        return None
+    try:
+        shape = tuple(value)
+    except TypeError:
+        shape = None
+    if shape is None or len(shape) > 8 or not all(isinstance(d, int) and 0 <= d < 2**31 for d in shape):
+        raise FormatError(f"customData {KEY_SHAPE!r} must be a list of at most 8 non-negative integers", path=source,
+                          element=where, attribute=attribute, value=value)
+    return shape

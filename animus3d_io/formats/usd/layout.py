@@ -20,7 +20,7 @@ A file we write looks like this (usda shown; usdc and usdz hold the same)::
     }
 
 The DCC fallback works through USD's ``fallbackPrimTypes``: a USD build that does not know
-``ParticleField3DGaussianSplat`` (Blender 4.5, any OpenUSD before 25.11) treats the Splats prim as
+``ParticleField3DGaussianSplat`` (Blender 4.5, any OpenUSD before 26.03) treats the Splats prim as
 a ``Points`` prim, whose ``points``/``widths``/``primvars`` it gets from the hidden
 ``FallbackPoints`` through the internal reference. A build that knows the schema draws the splats
 and nothing else (``FallbackPoints`` is invisible). With ``fallback_purpose`` other than
@@ -33,8 +33,10 @@ Importing this module imports nothing from ``pxr``.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from typing import get_args
 
+from ...errors import MissingDependencyError
 from ..usd_options import ProjectionHint, SortingHint
 
 SPLAT_TYPE = "ParticleField3DGaussianSplat"
@@ -111,6 +113,54 @@ def identifier(name: str, fallback: str = ROOT_NAME_DEFAULT) -> str:
     return "_" + out if out[0].isdigit() else out
 
 
+def sh_element_size(degree: int) -> int:
+    """``elementSize`` of the SH primvar: the (d+1)² coefficients (float3, one per band and order) of one splat."""
+    return (int(degree) + 1) ** 2
+
+
 def half_name(attribute: str) -> str:
     """The half-precision twin of a schema attribute (``positions`` → ``positionsh``)."""
     return attribute + HALF_SUFFIX
+
+
+MIN_USD_VERSION = (26, 3)
+"""The oldest usd-core (``(major, minor)`` of ``pxr.Usd.GetVersion()``, i.e. usd-core 26.3) with the splat schema."""
+
+
+def _version_text(version: Sequence[int]) -> str:
+    """``(0, 25, 5)`` → ``25.5``, the way usd-core's releases on PyPI are numbered."""
+    return ".".join(str(int(v)) for v in tuple(version)[1:3])
+
+
+def check_usd_version(version: Sequence[int] | None = None) -> tuple[int, ...]:
+    """Refuse a usd-core older than 26.3, which has no ``ParticleField3DGaussianSplat`` schema.
+
+    Args:
+        version: ``pxr.Usd.GetVersion()``-style ``(0, major, minor)``; None asks the installed
+            ``pxr`` (and also checks that ``UsdVol.ParticleField3DGaussianSplat`` exists).
+
+    Returns:
+        The version checked.
+
+    Raises:
+        MissingDependencyError: the version is too old (or the schema is missing); the message
+            names the installed version, the required one and the pip command that upgrades.
+    """
+    schema = True
+    if version is None:
+        from pxr import Usd, UsdVol
+
+        version = tuple(Usd.GetVersion())
+        schema = hasattr(UsdVol, "ParticleField3DGaussianSplat")
+    version = tuple(int(v) for v in version)
+    if len(version) < 3:
+        raise ValueError(f"USD version {version!r}: expected (0, major, minor) as pxr.Usd.GetVersion() gives")
+    need = ".".join(str(v) for v in MIN_USD_VERSION)
+    if tuple(version[1:3]) < MIN_USD_VERSION or not schema:
+        why = "which predates" if schema else "whose pxr.UsdVol lacks"
+        raise MissingDependencyError(
+            f"format 'usd': usd-core {_version_text(version)} is installed (pxr.Usd.GetVersion() = {version}), "
+            f"{why} the UsdVol.ParticleField3DGaussianSplat schema that animus3d_io reads and writes Gaussian "
+            f"splats with; usd-core >= {need} is required. Upgrade with: pip install -U 'usd-core>={need}'"
+        )
+    return version

@@ -8,27 +8,41 @@
 - Refused with a located :class:`~animus3d_io.errors.FormatError`: a per-splat array whose
   length differs from N at any time, an SH array whose length is not N·(d+1)², an SH degree
   outside 0..3 or with time samples, time-sampled SH coefficients.
+- Values are checked as the PLY reader checks them (:mod:`animus3d_io.formats.value_checks`), at
+  the default time and at every time sample, with the prim path, row and time code in the message:
+  NaN or Inf anywhere, zero quaternions, σ < 0, α outside [0, 1]; so are ``timeCodesPerSecond``
+  and ``metersPerUnit`` (positive and finite). Quaternions that are not unit are normalised, as
+  the PLY and glTF readers do; unit ones are kept bit for bit.
+- A file is checked by :func:`~animus3d_io.formats.usd_guard.check_usd_file` before USD opens it
+  (the inputs known to crash or stall OpenUSD's parser); ``isolate=True`` reads it in a child
+  process, so that any other crash of the parser becomes a located error
+  (:func:`animus3d_io.isolation.run_isolated`). Errors USD raises while reading values
+  (``pxr.Tf.ErrorException``), and values of the wrong type, become located errors too.
 """
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pxr import Gf, Tf, Usd, UsdGeom
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom
 
 from ...asset import Metadata, SplatAsset
 from ...errors import FormatError
 from ...frame import CoordinateFrame
+from ...isolation import run_isolated
+from ...json_text import loads as json_loads
 from ...motion import BakedMotion
 from ...splats import Splats
+from ..usd_guard import check_usd_file
 from ..usd_options import UsdReadOptions
+from ..value_checks import check_metadata, check_values, unit_quats
 from . import layout as L
 from .fallback import read_points
 from .field_schema import has_field, read_field
+from .usdz import tf_message
 from .vtarrays import from_vt
 
 _TYPES = {
@@ -40,8 +54,20 @@ _TYPES = {
 }
 
 
+_RAW_ERRORS = (ValueError, TypeError, OverflowError, AttributeError, KeyError, IndexError, RecursionError)
+"""What a value of the wrong type (or a huge one) raises deep in the reader; turned into a located error."""
+
+_CHECKS = {L.POSITIONS: "finite", L.ORIENTATIONS: "quat", L.SCALES: "scale", L.OPACITIES: "opacity"}
+"""The value check of each per-splat attribute (see :mod:`animus3d_io.formats.value_checks`)."""
+
+
 def open_stage(path: Path) -> Usd.Stage:
-    """Open ``path`` read-only, turning USD's errors into a located FormatError."""
+    """Open ``path`` read-only, turning USD's errors into a located FormatError.
+
+    The file is checked first for the inputs known to crash or stall OpenUSD's parser
+    (:func:`~animus3d_io.formats.usd_guard.check_usd_file`).
+    """
+    check_usd_file(path)
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
@@ -49,6 +75,21 @@ def open_stage(path: Path) -> Usd.Stage:
     if stage is None:
         raise FormatError("USD cannot open the file", path=path)
     return stage
+
+
+def guarded(path: Path, element: str | None, func: Any, *args: Any) -> Any:
+    """``func(*args)``, with USD's errors and the raw errors of wrongly typed values as a located FormatError."""
+    try:
+        return func(*args)
+    except FormatError:
+        raise
+    except Tf.ErrorException as exc:
+        raise FormatError(f"USD failed while reading the stage's values: {tf_message(exc)}", path=path,
+                          element=element) from exc
+    except _RAW_ERRORS as exc:
+        text = " ".join(str(exc).split())[:200]
+        raise FormatError(f"a value of the wrong type or size ({type(exc).__name__}: {text})", path=path,
+                          element=element) from exc
 
 
 def splat_prims(stage: Usd.Stage) -> list[Usd.Prim]:
@@ -88,7 +129,7 @@ def choose_prim(stage: Usd.Stage, path: Path, prim_path: str | None) -> Usd.Prim
             prims = under + [p for p in prims if p not in under]
         if len(prims) > 1:
             warnings.warn(f"{path}: {len(prims)} splat prims ({', '.join(str(p.GetPath()) for p in prims)}); "
-                          f"reading {prims[0].GetPath()} (pass prim_path=… to choose)", stacklevel=4)
+                          f"reading {prims[0].GetPath()} (pass prim_path=… to choose)", stacklevel=5)
         return prims[0]
     points = points_prims(stage)
     if points:
@@ -99,15 +140,17 @@ def choose_prim(stage: Usd.Stage, path: Path, prim_path: str | None) -> Usd.Prim
 class _Attr:
     """One per-splat attribute: the float or half twin that holds data, with its samples."""
 
-    def __init__(self, prim: Usd.Prim, name: str):
+    def __init__(self, prim: Usd.Prim, name: str, path: Path | None = None):
         self.name = name
         self.attr = None
         self.type_name = _TYPES[name][0]
+        self.path, self.where = path, str(prim.GetPath())
         for attr_name, type_name in ((name, _TYPES[name][0]), (L.half_name(name), _TYPES[name][1])):
             attr = prim.GetAttribute(attr_name)
             if attr and attr.HasAuthoredValue():
                 self.attr, self.type_name, self.name = attr, type_name, attr_name
                 break
+        self.vt_class = Sdf.ValueTypeNames.Find(self.type_name).type.pythonClass
         self.codes: list[float] = [] if self.attr is None else list(self.attr.GetTimeSamples())
         self.has_default = self.attr is not None and self.attr.Get(Usd.TimeCode.Default()) is not None
 
@@ -116,7 +159,11 @@ class _Attr:
         return self.attr is not None
 
     def value(self, time: Usd.TimeCode) -> np.ndarray:
-        return np.asarray(from_vt(self.attr.Get(time), self.type_name), np.float32)
+        value = self.attr.Get(time)
+        if not isinstance(value, self.vt_class):  # a layer can author another type than the schema's
+            raise FormatError(f"holds a {type(value).__name__}, not the {self.type_name} the schema defines",
+                              path=self.path, element=self.where, attribute=self.name)
+        return np.asarray(from_vt(value, self.type_name), np.float32)
 
     def canonical(self) -> np.ndarray:
         return self.value(Usd.TimeCode.Default() if self.has_default or not self.codes else Usd.TimeCode(self.codes[0]))
@@ -137,6 +184,9 @@ def _sh_degree(prim: Usd.Prim, where: str, path: Path) -> int:
     degree = attr.Get() if attr else None
     if degree is None:
         degree = 3  # the schema's fallback
+    if not isinstance(degree, int) or isinstance(degree, bool):
+        raise FormatError(f"must be an int, not {type(degree).__name__}", path=path, element=where,
+                          attribute=L.SH_DEGREE, value=degree)
     if int(degree) not in (0, 1, 2, 3):
         raise FormatError("SH degree must be 0, 1, 2 or 3", path=path, element=where, attribute=L.SH_DEGREE,
                           value=int(degree))
@@ -157,7 +207,9 @@ def _read_sh(prim: Usd.Prim, n: int, where: str, path: Path) -> np.ndarray:
         raise FormatError(f"SH array holds {flat.shape[0]} coefficients; N·(d+1)² = {n}·{k} = {n * k} "
                           f"for N={n} and degree {degree}", path=path, element=where, attribute=sh_attr.name,
                           value=flat.shape[0])
-    return flat.reshape(n, k, 3)
+    sh = flat.reshape(n, k, 3)
+    check_values(sh, "finite", path=path, element=where, attribute=sh_attr.name)
+    return sh
 
 
 def _read_extras(prim: Usd.Prim, n: int, where: str, path: Path) -> dict[str, np.ndarray]:
@@ -198,40 +250,55 @@ def _times(prim: Usd.Prim, codes: list[float], tcps: float) -> np.ndarray:
 
 def _metadata(stage: Usd.Stage, prim: Usd.Prim, info: dict[str, Any], animated: bool, source: Path) -> Metadata:
     frame = stage_frame(stage)
-    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    tcps, mpu = _stage_rates(stage, source)
     stored = info.get("metadata")
     if stored:
+        where, key = str(prim.GetPath()), f"customData:{L.NAMESPACE}:metadata"
+        if not isinstance(stored, str):
+            raise FormatError(f"our metadata must be a JSON string, not {type(stored).__name__}", path=source,
+                              element=where, attribute=key)
+        data = json_loads(stored, path=source, what="our metadata JSON", element=where, attribute=key)
         try:
-            md = Metadata.from_json(json.loads(stored))
-        except (ValueError, TypeError) as exc:
+            md = Metadata.from_json(data)
+        except (ValueError, TypeError, KeyError, AttributeError, IndexError) as exc:
             raise FormatError(f"our metadata JSON is unreadable ({exc})", path=source, element=str(prim.GetPath()),
                               attribute=f"customData:{L.NAMESPACE}:metadata", value=str(stored)[:60]) from exc
+        check_metadata(md, path=source, element=where, attribute=key)
         keep_frame = md.frame.up_axis == frame.up_axis
         return md.replace(frame=md.frame if keep_frame else frame, meters_per_unit=mpu)
     name = prim.GetParent().GetName() if prim.GetParent() and not prim.GetParent().IsPseudoRoot() else prim.GetName()
-    fps = float(stage.GetTimeCodesPerSecond()) if animated else None
+    fps = tcps if animated else None
     return Metadata(name=name, fps=fps, frame=frame, meters_per_unit=mpu,
                     provenance={"source": str(source.name), "prim": str(prim.GetPath())})
 
 
+def _checked(name: str, attr: _Attr, value: np.ndarray, n: int, where: str, path: Path,
+             code: float | None) -> np.ndarray:
+    """One per-splat array (its canonical value, or one time sample): N rows, values that pass its check."""
+    _check_count(value, n, attr, where, path, code)
+    at = "" if code is None else f"time code {code:g}"
+    if name == L.ORIENTATIONS:
+        return unit_quats(value, path=path, element=where, attribute=attr.name, at=at)
+    check_values(value, _CHECKS[name], path=path, element=where, attribute=attr.name, at=at)
+    return value
+
+
 def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | None]:
     where = str(prim.GetPath())
-    attrs = {name: _Attr(prim, name) for name in L.PER_SPLAT}
+    attrs = {name: _Attr(prim, name, path) for name in L.PER_SPLAT}
     pos = attrs[L.POSITIONS]
     if not pos.present:
         raise FormatError("the splat prim has no positions (nor positionsh)", path=path, element=where,
                           attribute=L.POSITIONS)
-    means = pos.canonical()
-    n = means.shape[0]
-    values: dict[str, np.ndarray] = {L.POSITIONS: means}
+    canonical = {name: a.canonical() for name, a in attrs.items() if a.present}
+    n = canonical[L.POSITIONS].shape[0]
     defaults = {
         L.ORIENTATIONS: np.tile(np.array([1, 0, 0, 0], np.float32), (n, 1)),
         L.SCALES: np.ones((n, 3), np.float32),
         L.OPACITIES: np.ones(n, np.float32),
     }
-    for name, fallback_value in defaults.items():
-        values[name] = attrs[name].canonical() if attrs[name].present else fallback_value
-        _check_count(values[name], n, attrs[name], where, path, None)
+    values = {name: _checked(name, attrs[name], canonical[name], n, where, path, None) if name in canonical
+              else defaults[name] for name in attrs}
     splats = Splats(
         means=values[L.POSITIONS], quats=values[L.ORIENTATIONS], scales=values[L.SCALES],
         opacities=values[L.OPACITIES], sh=_read_sh(prim, n, where, path), extras=_read_extras(prim, n, where, path),
@@ -239,13 +306,10 @@ def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | 
     codes = sorted({c for a in attrs.values() for c in a.codes})
     if not codes:
         return splats, None
-    per_frame: dict[str, list[np.ndarray]] = {name: [] for name, a in attrs.items() if a.codes}
-    for a in attrs.values():  # every authored sample must hold N entries
-        for code in a.codes:
-            _check_count(a.value(Usd.TimeCode(code)), n, a, where, path, code)
-    for code in codes:
-        for name in per_frame:
-            per_frame[name].append(attrs[name].value(Usd.TimeCode(code)))
+    # each attribute's value at every code: its own samples (each must hold N valid entries) and the
+    # values USD interpolates or holds between them
+    per_frame = {name: [_checked(name, a, a.value(Usd.TimeCode(code)), n, where, path, code) for code in codes]
+                 for name, a in attrs.items() if a.codes}
     offsets = (np.stack(per_frame[L.POSITIONS]).astype(np.float64) - splats.means.astype(np.float64)[None]
                if L.POSITIONS in per_frame else np.zeros((len(codes), n, 3)))
     motion = BakedMotion(
@@ -256,6 +320,35 @@ def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | 
         opacities=np.stack(per_frame[L.OPACITIES]) if L.OPACITIES in per_frame else None,
     )
     return splats, motion
+
+
+def _check_points(splats: Splats, motion: BakedMotion | None, codes: list[float], where: str, path: Path) -> None:
+    """The value checks of a Points prim read as splats (its own attribute names in the messages)."""
+    arrays = [("points", "finite", splats.means, None), ("widths", "scale", splats.scales, None),
+              ("primvars:displayOpacity", "opacity", splats.opacities, None),
+              ("primvars:displayColor", "finite", splats.sh[:, 0], None)]
+    if motion is not None:
+        for k, code in enumerate(codes):
+            arrays.append(("points", "finite", motion.offsets[k], code))
+            if motion.scales is not None:
+                arrays.append(("widths", "scale", motion.scales[k], code))
+            if motion.opacities is not None:
+                arrays.append(("primvars:displayOpacity", "opacity", motion.opacities[k], code))
+    for attribute, kind, values, code in arrays:
+        check_values(values, kind, path=path, element=where, attribute=attribute,
+                     at="" if code is None else f"time code {code:g}")
+
+
+def _stage_rates(stage: Usd.Stage, path: Path) -> tuple[float, float]:
+    """``(timeCodesPerSecond, metersPerUnit)``, positive and finite (a time-code rate of 0 reads as 24, as before)."""
+    tcps = float(stage.GetTimeCodesPerSecond())
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    for name, value, ok in (("timeCodesPerSecond", tcps, np.isfinite(tcps) and tcps >= 0),
+                            ("metersPerUnit", mpu, np.isfinite(mpu) and mpu > 0)):
+        if not ok:
+            raise FormatError("must be a positive, finite number", path=path, element="layer metadata",
+                              attribute=name, value=value)
+    return tcps or 24.0, mpu
 
 
 def _world_matrix(prim: Usd.Prim) -> np.ndarray | None:
@@ -275,7 +368,7 @@ def _time_varying_xform(prim: Usd.Prim) -> bool:
     return False
 
 
-def read(path: Path, prim_path: str | None = None, bake_xform: bool = False) -> SplatAsset:
+def read(path: Path, prim_path: str | None = None, bake_xform: bool = False, isolate: bool = False) -> SplatAsset:
     """Read the splat prim of a USD file.
 
     Args:
@@ -284,6 +377,10 @@ def read(path: Path, prim_path: str | None = None, bake_xform: bool = False) -> 
             first one under the default prim, else the first one anywhere, else a Points prim.
         bake_xform: apply the prim's local-to-world transform (a similarity) to the splats; by
             default a non-identity transform is ignored with a warning.
+        isolate: read in a child process, so that a crash of OpenUSD's parser (a corrupt or
+            hostile file) becomes a located :class:`~animus3d_io.isolation.ParserCrashed` instead of
+            killing this process. It costs a process start and, once ``pxr`` is loaded here, about a
+            second for the child to import it (``bench/usd_isolation.py``).
 
     Returns:
         The asset. Its frame is RUB for a Y-up stage and RFU for a Z-up one (or the exact frame
@@ -294,15 +391,21 @@ def read(path: Path, prim_path: str | None = None, bake_xform: bool = False) -> 
         FormatError: the file breaks one of the rules in the module docstring.
     """
     path = Path(path)
-    opts = UsdReadOptions.parse({"prim_path": prim_path, "bake_xform": bake_xform}, path=path)
-    prim_path, bake_xform = opts.prim_path, opts.bake_xform
+    opts = UsdReadOptions.parse({"prim_path": prim_path, "bake_xform": bake_xform, "isolate": isolate}, path=path)
+    if opts.isolate:
+        return run_isolated(read, (path, opts.prim_path, opts.bake_xform), source=path, what="USD parser")
     stage = open_stage(path)
-    prim = choose_prim(stage, path, prim_path)
+    prim = guarded(path, None, choose_prim, stage, path, opts.prim_path)
+    return guarded(path, str(prim.GetPath()), _read_opened, stage, prim, path, opts.bake_xform)
+
+
+def _read_opened(stage: Usd.Stage, prim: Usd.Prim, path: Path, bake_xform: bool) -> SplatAsset:
     info = _our_info(prim)
-    tcps = float(stage.GetTimeCodesPerSecond()) or 24.0
+    tcps, _ = _stage_rates(stage, path)
     if prim.GetTypeName() == L.POINTS_TYPE:
         color_space = "srgb_rec709_display"
         splats, motion, codes = read_points(prim, color_space, str(path))
+        _check_points(splats, motion, codes, str(prim.GetPath()), path)
         if motion is not None:
             motion = BakedMotion(times=np.asarray(codes, np.float64) / tcps, offsets=motion.offsets,
                                  scales=motion.scales, opacities=motion.opacities)
@@ -321,7 +424,7 @@ def read(path: Path, prim_path: str | None = None, bake_xform: bool = False) -> 
     if matrix is not None:
         if not bake_xform:
             warnings.warn(f"{path}: {prim.GetPath()} has a non-identity parent transform, which is ignored "
-                          "(pass bake_xform=True to apply it)", stacklevel=3)
+                          "(pass bake_xform=True to apply it)", stacklevel=5)
         else:
             if _time_varying_xform(prim):
                 raise FormatError("the transform is time-varying; bake_xform applies only a fixed transform",
@@ -340,13 +443,17 @@ def describe(path: Path) -> dict[str, str]:
     """Lines for ``animus3d info``: the splat prims (path, N, samples), stage timing and extras."""
     path = Path(path)
     stage = open_stage(path)
+    return guarded(path, None, _describe, stage, path)
+
+
+def _describe(stage: Usd.Stage, path: Path) -> dict[str, str]:
     out: dict[str, str] = {}
     prims = splat_prims(stage)
     for i, prim in enumerate(prims):
-        pos = _Attr(prim, L.POSITIONS)
+        pos = _Attr(prim, L.POSITIONS, path)
         n = 0 if not pos.present else int(pos.canonical().shape[0])
         degree = prim.GetAttribute(L.SH_DEGREE).Get() if prim.GetAttribute(L.SH_DEGREE) else None
-        animated = sorted({a.name for a in (_Attr(prim, nm) for nm in L.PER_SPLAT) if a.codes})
+        animated = sorted({a.name for a in (_Attr(prim, nm, path) for nm in L.PER_SPLAT) if a.codes})
         extra = " + motion field" if has_field(prim) else ""
         precision = "half" if pos.name.endswith(L.HALF_SUFFIX) else "float"
         out[f"usd splat prim {i}"] = (f"{prim.GetPath()}: N={n}, SH degree {degree}, {precision}, "

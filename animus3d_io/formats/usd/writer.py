@@ -108,6 +108,13 @@ class _SplatPrimWriter:
         """The values as a reader will see them (rounded to half when writing half)."""
         return np.asarray(array, np.float16).astype(np.float32) if self.half else array
 
+    def sh_primvar(self, degree: int) -> None:
+        """Mark the SH array as OpenUSD's reference converter (``py3dgsPlyToUsd.py``) does: a ``vertex``
+        primvar with ``elementSize`` (d+1)², the coefficients of one splat."""
+        primvar = UsdGeom.Primvar(self.attrs[L.SH_COEFFS])
+        primvar.SetInterpolation(UsdGeom.Tokens.vertex)
+        primvar.SetElementSize(L.sh_element_size(degree))
+
     def set(self, name: str, array: np.ndarray, time: Usd.TimeCode | None = None) -> None:
         if self.half:
             _check_half(name + "h", array, self.path)
@@ -159,6 +166,7 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
 
     layer = Sdf.Layer.CreateAnonymous("." + file_format)
     st = Usd.Stage.Open(layer)
+    # Both always authored, also at their fallback values: Blender imports a stage without metersPerUnit at 0.01.
     UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.y if asset.metadata.frame.code == "RUB" else UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(st, float(asset.metadata.meters_per_unit))
     st.SetTimeCodesPerSecond(tcps)
@@ -183,6 +191,7 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     w.set(L.SCALES, canonical.scales)
     w.set(L.OPACITIES, canonical.opacities)
     w.set(L.SH_COEFFS, canonical.sh.reshape(n * canonical.sh.shape[1], 3))
+    w.sh_primvar(canonical.sh_degree)
     gs.CreateRadianceSphericalHarmonicsDegreeAttr().Set(int(canonical.sh_degree))
     gs.CreateProjectionModeHintAttr().Set(opts.projection_hint)
     gs.CreateSortingModeHintAttr().Set(opts.sorting_hint)
@@ -257,10 +266,12 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
             strings such as ``"false"`` are parsed, never taken as truthy.
 
     Raises:
+        MissingDependencyError: usd-core is older than 26.3, which has no splat schema (names both versions).
         OptionError: an unknown option or a value of the wrong type (names the option and the valid ones).
         FormatError: a value cannot be stored (e.g. beyond half range).
         SaveError: USD could not write the file (e.g. the disk is full); nothing is replaced.
     """
+    L.check_usd_version()
     opts = UsdWriteOptions.parse(options, path=path)
     suffix = path.suffix.lower()
     file_format = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdc"}.get(suffix)

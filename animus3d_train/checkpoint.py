@@ -3,12 +3,24 @@ the rest (step, stage, numpy and Python RNG states, optimizer hyperparameters). 
 
 A checkpoint is a folder ``<run>/checkpoints/step_<k>/`` holding ``state.safetensors``,
 ``state.json`` and the run's ``config.json``; ``<run>/checkpoints/latest.json`` names the newest.
+
+Integrity (format version 2): ``state.json`` records the SHA-256 of ``state.safetensors`` and
+``config.json`` (``"files"``) and a SHA-256 of itself (``"digest"``: the digest of its canonical
+JSON text, ``sort_keys`` and ``indent=1``, written without the ``"digest"`` key), so every
+checkpoint folder can be verified on its own, without a sidecar file. ``latest.json`` must name a
+plain folder under ``checkpoints/``. When the newest checkpoint is damaged, resuming falls back to
+the newest older one that verifies (:func:`select_checkpoint`). Every failure is a
+:class:`CheckpointError`, which the CLI prints as one line.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import random
+import re
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,9 +30,47 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from animus3d_io.atomic import staged, write_atomically
+from animus3d_io.errors import Animus3DError
 
 STATE_FORMAT = "animus3d.train_state"
-STATE_VERSION = 1
+STATE_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # version 1 predates the digests: read without verifying them
+HASHED_FILES = ("state.safetensors", "config.json")
+STEP_FOLDER = re.compile(r"step_(\d+)")
+
+
+class CheckpointError(Animus3DError, ValueError):
+    """A checkpoint that cannot be resumed from; the message names the file and what is wrong."""
+
+
+class CheckpointNotFoundError(CheckpointError, FileNotFoundError):
+    """Nothing to resume at the given path."""
+
+
+def sha256_file(path: Path) -> str:
+    """The hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _state_text(body: dict[str, Any]) -> str:
+    return json.dumps(body, indent=1, sort_keys=True) + "\n"
+
+
+def _state_digest(body: dict[str, Any]) -> str:
+    rest = {k: v for k, v in body.items() if k != "digest"}
+    return hashlib.sha256(_state_text(rest).encode()).hexdigest()
+
+
+def seal_state(folder: Path, body: dict[str, Any]) -> None:
+    """Record the digests of ``folder``'s files in ``body`` and write it as ``state.json``."""
+    body = dict(body)
+    body["files"] = {name: sha256_file(folder / name) for name in HASHED_FILES}
+    body["digest"] = _state_digest(body)
+    (folder / "state.json").write_text(_state_text(body))
 
 
 @dataclass
@@ -121,20 +171,49 @@ def write_checkpoint(
     with staged(folder) as stage:
         tmp = stage.reserve(folder, directory=True)
         save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp / "state.safetensors"))
-        (tmp / "state.json").write_text(json.dumps(body, indent=1, sort_keys=True) + "\n")
         (tmp / "config.json").write_text(json.dumps(config_json, indent=2, sort_keys=True) + "\n")
+        seal_state(tmp, body)
     latest = folder.parent / "latest.json"
     pointer = json.dumps({"checkpoint": folder.name, "step": meta.get("step")}) + "\n"
     write_atomically(latest, lambda tmp: tmp.write_text(pointer))
     return folder
 
 
+def _latest_folder(latest: Path) -> Path:
+    """The checkpoint folder ``latest.json`` names, confined to the folder holding it."""
+    try:
+        pointer = json.loads(latest.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{latest}: unreadable: {exc}") from None
+    if not isinstance(pointer, dict) or "checkpoint" not in pointer:
+        raise CheckpointError(f"{latest}: expected an object with a 'checkpoint' name, found {pointer!r}")
+    name = pointer["checkpoint"]
+    if (
+        not isinstance(name, str)
+        or name in ("", ".", "..")
+        or "/" in name
+        or "\\" in name
+        or "\0" in name
+        or Path(name).is_absolute()
+        or Path(name).name != name
+    ):
+        raise CheckpointError(
+            f"{latest}: 'checkpoint' is {name!r}: expected the name of a folder in {latest.parent} "
+            "(no path separators, no '..')"
+        )
+    folder = latest.parent / name
+    if not folder.is_dir() or folder.resolve().parent != latest.parent.resolve():
+        raise CheckpointNotFoundError(f"{latest}: names checkpoint {name!r}, but there is no folder {folder}")
+    return folder
+
+
 def find_checkpoint(path: Path) -> Path:
     """The checkpoint folder for ``--resume PATH``: a checkpoint folder itself, a run folder
-    (its newest checkpoint) or a ``checkpoints`` folder.
+    (the checkpoint its ``checkpoints/latest.json`` names) or a ``checkpoints`` folder.
 
     Raises:
-        FileNotFoundError: nothing to resume there; the message says what was looked for.
+        CheckpointNotFoundError: nothing to resume there; the message says what was looked for.
+        CheckpointError: ``latest.json`` is unreadable or names something outside its folder.
     """
     path = Path(path)
     if (path / "state.safetensors").exists():
@@ -142,21 +221,116 @@ def find_checkpoint(path: Path) -> Path:
     for base in (path / "checkpoints", path):
         latest = base / "latest.json"
         if latest.exists():
-            name = json.loads(latest.read_text())["checkpoint"]
-            folder = base / name
-            if (folder / "state.safetensors").exists():
-                return folder
-            raise FileNotFoundError(f"{latest}: names checkpoint {name!r}, but {folder}/state.safetensors is missing")
-    raise FileNotFoundError(f"{path}: no checkpoint here (looked for state.safetensors, checkpoints/latest.json)")
+            folder = _latest_folder(latest)
+            if not (folder / "state.safetensors").exists():
+                raise CheckpointNotFoundError(
+                    f"{latest}: names checkpoint {folder.name!r}, but {folder}/state.safetensors is missing"
+                )
+            return folder
+    raise CheckpointNotFoundError(f"{path}: no checkpoint here (looked for state.safetensors, checkpoints/latest.json)")
+
+
+def checkpoint_candidates(path: Path) -> list[Path]:
+    """The folders :func:`select_checkpoint` tries, best first: the one ``--resume PATH`` names,
+    then (when that came from ``latest.json``) the ``step_<k>`` folders beside it with a lower
+    step, newest first."""
+    path = Path(path)
+    if (path / "state.safetensors").exists():
+        return [path]
+    for base in (path / "checkpoints", path):
+        latest = base / "latest.json"
+        if latest.exists():
+            first = _latest_folder(latest)
+            m = STEP_FOLDER.fullmatch(first.name)
+            top = int(m.group(1)) if m else None
+            older = []
+            for p in base.iterdir():
+                mm = STEP_FOLDER.fullmatch(p.name)
+                if mm and p.is_dir() and not p.is_symlink() and p != first and (top is None or int(mm.group(1)) < top):
+                    older.append((int(mm.group(1)), p))
+            return [first] + [p for _, p in sorted(older, reverse=True)]
+    return [find_checkpoint(path)]  # raises CheckpointNotFoundError
+
+
+def select_checkpoint(
+    path: Path, check: Callable[[Path, CheckpointData], None] | None = None
+) -> tuple[Path, CheckpointData]:
+    """Read and verify the checkpoint for ``--resume PATH``, falling back to older ones.
+
+    Args:
+        path: what ``--resume`` names (see :func:`find_checkpoint`).
+        check: more verification (the trainer's tensor shapes and dtypes); raises
+            :class:`CheckpointError`.
+
+    Returns:
+        The folder used and its data. When it is not the newest, one line on stderr says which
+        checkpoint was damaged, why, and which one is used.
+
+    Raises:
+        CheckpointError: no candidate verifies; the message lists each and why.
+    """
+    failures: list[tuple[Path, str]] = []
+    for folder in checkpoint_candidates(path):
+        try:
+            data = read_checkpoint(folder)
+            if check is not None:
+                check(folder, data)
+        except CheckpointError as exc:
+            failures.append((folder, str(exc)))
+            continue
+        if failures:
+            damaged, why = failures[0]
+            print(
+                f"animus3d: warning: checkpoint {damaged} is damaged ({why}); resuming from {folder} instead",
+                file=sys.stderr,
+            )
+        return folder, data
+    listed = "; ".join(f"{f.name}: {why}" for f, why in failures)
+    raise CheckpointError(f"{Path(path)}: no checkpoint verifies ({listed})")
+
+
+def _verify_files(folder: Path, meta: dict[str, Any]) -> None:
+    state = folder / "state.json"
+    files = meta.get("files")
+    if not isinstance(files, dict) or any(not isinstance(files.get(n), str) for n in HASHED_FILES):
+        raise CheckpointError(f"{state}: 'files' must give the sha256 of {list(HASHED_FILES)}, found {files!r}")
+    recorded = meta.get("digest")
+    actual = _state_digest(meta)
+    if recorded != actual:
+        raise CheckpointError(f"{state}: sha256 mismatch: recorded {recorded}, found {actual}")
+    for name in HASHED_FILES:
+        try:
+            found = sha256_file(folder / name)
+        except OSError as exc:
+            raise CheckpointError(f"{folder / name}: unreadable: {exc.strerror or exc}") from None
+        if found != files[name]:
+            raise CheckpointError(f"{folder / name}: sha256 mismatch: recorded {files[name]}, found {found}")
 
 
 def read_checkpoint(folder: Path) -> CheckpointData:
-    """Read a checkpoint folder written by :func:`write_checkpoint`."""
+    """Read and verify a checkpoint folder written by :func:`write_checkpoint`.
+
+    Raises:
+        CheckpointError: a file is missing, unreadable, malformed, or its digest differs.
+    """
     folder = Path(folder)
-    tensors = load_file(str(folder / "state.safetensors"))
-    meta = json.loads((folder / "state.json").read_text())
+    state = folder / "state.json"
+    try:
+        meta = json.loads(state.read_text())
+    except OSError as exc:
+        raise CheckpointError(f"{state}: unreadable: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{state}: not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{state}: expected a JSON object, found {type(meta).__name__}")
     if meta.get("format") != STATE_FORMAT:
-        raise ValueError(f"{folder / 'state.json'}: format {meta.get('format')!r}: expected {STATE_FORMAT!r}")
-    if meta.get("version") != STATE_VERSION:
-        raise ValueError(f"{folder / 'state.json'}: version {meta.get('version')!r}: this build reads {STATE_VERSION}")
+        raise CheckpointError(f"{state}: format {meta.get('format')!r}: expected {STATE_FORMAT!r}")
+    if meta.get("version") not in READABLE_VERSIONS:
+        raise CheckpointError(f"{state}: version {meta.get('version')!r}: this build reads {list(READABLE_VERSIONS)}")
+    if meta["version"] >= 2:
+        _verify_files(folder, meta)
+    try:
+        tensors = load_file(str(folder / "state.safetensors"))
+    except Exception as exc:  # safetensors raises its own SafetensorError, or OSError
+        raise CheckpointError(f"{folder / 'state.safetensors'}: unreadable: {exc}") from None
     return CheckpointData(tensors=tensors, meta=meta)

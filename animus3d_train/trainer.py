@@ -360,11 +360,81 @@ class Trainer:
         folder = self.run_dir / "checkpoints" / f"step_{self.step:06d}"
         return ckpt.write_checkpoint(folder, tensors, meta, self.config.to_json())
 
+    def _check_checkpoint(self, folder: Path, data: ckpt.CheckpointData) -> None:
+        """Every tensor's dtype and shape against what this trainer expects, and the JSON fields
+        a resume reads (raises :class:`~animus3d_train.checkpoint.CheckpointError`)."""
+        where = folder / "state.safetensors"
+        expected: dict[str, tuple[torch.dtype, tuple[int, ...]]] = {
+            f"field.{name}": (p.dtype, tuple(p.shape)) for name, p in self.field.named_field_arrays()
+        }
+        expected.update({f"adapter.{k}": (v.dtype, tuple(v.shape)) for k, v in self.prior.adapter_state().items()})
+        for key, value in (
+            ("rng.generator", self.generator.get_state()),
+            ("rng.torch", torch.get_rng_state()),
+            ("rng.numpy_keys", torch.zeros(624, dtype=torch.int64)),
+        ):
+            expected[key] = (value.dtype, tuple(value.shape))
+        params = [p for g in self.optimizer.param_groups for p in g["params"]]
+        moments = ("exp_avg", "exp_avg_sq")
+        optim: dict[int, set[str]] = {}
+        for name in data.tensors:
+            if not name.startswith("optim."):
+                continue
+            parts = name.split(".", 2)
+            if len(parts) != 3 or not parts[1].isdigit() or int(parts[1]) >= len(params):
+                raise ckpt.CheckpointError(f"{where}: tensor {name!r}: the optimizer has {len(params)} parameters")
+            index, key = int(parts[1]), parts[2]
+            if key == "step":
+                expected[name] = (torch.float32, (1,))
+            elif key in moments:
+                expected[name] = (params[index].dtype, tuple(params[index].shape))
+            else:
+                raise ckpt.CheckpointError(f"{where}: tensor {name!r}: not an AdamW state ({['step', *moments]})")
+            optim.setdefault(index, set()).add(key)
+        for index, keys in optim.items():
+            for key in {"step", *moments} - keys:
+                raise ckpt.CheckpointError(f"{where}: tensor 'optim.{index}.{key}' missing")
+
+        def fmt(dtype: torch.dtype, shape: tuple[int, ...]) -> str:
+            return f"{str(dtype).removeprefix('torch.')} {list(shape)}"
+
+        for name, (dtype, shape) in expected.items():
+            found = data.tensors.get(name)
+            if found is None:
+                raise ckpt.CheckpointError(f"{where}: tensor {name!r} missing (expected {fmt(dtype, shape)})")
+            if found.dtype != dtype or tuple(found.shape) != shape:
+                got = fmt(found.dtype, tuple(found.shape))
+                raise ckpt.CheckpointError(f"{where}: tensor {name!r}: expected {fmt(dtype, shape)}, found {got}")
+        unexpected = sorted(set(data.tensors) - set(expected))
+        if unexpected:
+            raise ckpt.CheckpointError(f"{where}: unexpected tensors {unexpected}")
+        meta, state = data.meta, folder / "state.json"
+        for key, kind in (("step", int), ("stage1_done", bool), ("rng", dict), ("param_groups", list)):
+            if not isinstance(meta.get(key), kind) or (kind is int and isinstance(meta.get(key), bool)):
+                raise ckpt.CheckpointError(f"{state}: {key!r} is {meta.get(key)!r}: expected {kind.__name__}")
+        if len(meta["param_groups"]) != len(self.optimizer.param_groups):
+            raise ckpt.CheckpointError(
+                f"{state}: {len(meta['param_groups'])} optimizer groups, the optimizer has "
+                f"{len(self.optimizer.param_groups)}"
+            )
+        try:
+            saved = RunConfig.from_json(json.loads((folder / "config.json").read_text()))
+        except (OSError, ValueError, TypeError, KeyError) as exc:
+            raise ckpt.CheckpointError(f"{folder / 'config.json'}: unreadable: {exc}") from None
+        data.meta["_config"] = saved
+
     def load_checkpoint(self, path: Path) -> Path:
-        """Restore the state of a checkpoint (``--resume``); returns the folder used."""
-        folder = ckpt.find_checkpoint(path)
-        data = ckpt.read_checkpoint(folder)
-        saved = RunConfig.from_json(json.loads((folder / "config.json").read_text()))
+        """Restore the state of a checkpoint (``--resume``); returns the folder used.
+
+        The checkpoint is verified first (file digests, tensor dtypes and shapes); a damaged newest
+        checkpoint falls back to the newest older one that verifies, with a one-line warning.
+
+        Raises:
+            animus3d_train.checkpoint.CheckpointError: no checkpoint there verifies.
+            ValueError: the checkpoint's config differs from this run's.
+        """
+        folder, data = ckpt.select_checkpoint(path, check=self._check_checkpoint)
+        saved = data.meta.pop("_config")
         if saved.to_json() != self.config.to_json():
             changed = [k for k, v in saved.to_json().items() if self.config.to_json().get(k) != v]
             raise ValueError(
@@ -373,10 +443,7 @@ class Trainer:
             )
         with torch.no_grad():
             for name, p in self.field.named_field_arrays():
-                key = f"field.{name}"
-                if key not in data.tensors:
-                    raise ValueError(f"{folder / 'state.safetensors'}: tensor {key!r} missing")
-                p.copy_(data.tensors[key].to(p.device))
+                p.copy_(data.tensors[f"field.{name}"].to(p.device))
         ckpt.load_optimizer(
             self.optimizer,
             {

@@ -92,6 +92,11 @@ class _Bad(Exception):
         return f"{self.reason} ({self.note})" if self.note else self.reason
 
 
+OptionValueError = _Bad
+"""What :func:`parse_value` raises for a value that does not fit its type (its ``str`` says why);
+for callers that build their own located message, such as the trainer's prior configs."""
+
+
 @dataclass(frozen=True)
 class OptionSpec:
     """One option as ``animus3d formats`` and error messages show it.

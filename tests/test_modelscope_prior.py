@@ -361,7 +361,7 @@ def test_an_adapter_of_another_shape_or_model_is_refused(tmp_path, weights):
     [
         ({"lora_rnak": 4}, r"unknown options \['lora_rnak'\]; valid options: weights, variant"),
         ({"lora_rank": "four"}, r"lora_rank='four': expected an integer"),
-        ({"batch_branches": "maybe"}, r"batch_branches='maybe': expected true or false"),
+        ({"batch_branches": "maybe"}, r"batch_branches='maybe': expected a boolean: true/false"),
         ({"dtype": "fp8"}, r"dtype 'fp8': must be one of"),
         ({"adapter_t_range": [0.9, 0.1]}, r"adapter_t_range \(0.9, 0.1\): need 0 ≤ low < high ≤ 1"),
     ],

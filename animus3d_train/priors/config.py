@@ -8,10 +8,11 @@ refuses an unknown or badly typed option with a message naming the valid ones.
 from __future__ import annotations
 
 import dataclasses
-import types
 import typing
 from dataclasses import dataclass
 from typing import Any, TypeVar
+
+from animus3d_io.options import OptionValueError, parse_value
 
 MODELSCOPE_HUB_ID = "ali-vilab/text-to-video-ms-1.7b"
 """The diffusers layout of ModelScope text-to-video on the Hugging Face hub (the paper's model)."""
@@ -23,49 +24,12 @@ C = TypeVar("C")
 
 
 def _coerce(prior: str, name: str, value: Any, annotation: Any) -> Any:
-    """``value`` as the field's declared type, or a ValueError naming the option."""
-    origin = typing.get_origin(annotation)
-    if annotation is bool:
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
-            return value.lower() in ("true", "1", "yes")
-        raise ValueError(f"{prior} prior option {name}={value!r}: expected true or false")
-    if annotation is int:
-        if isinstance(value, bool) or not isinstance(value, (int, str)):
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected an integer")
-        try:
-            return int(value)
-        except ValueError:
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected an integer") from None
-    if annotation is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected a number")
-        try:
-            return float(value)
-        except ValueError:
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected a number") from None
-    if annotation is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected a string")
-        return value
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(annotation) if a is not type(None)]
-        if value is None:
-            return None
-        return _coerce(prior, name, value, args[0])
-    if origin is tuple:
-        items = value.split(",") if isinstance(value, str) else value
-        if not isinstance(items, (list, tuple)):
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected a list")
-        args = typing.get_args(annotation)
-        item_type = args[0]
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(prior, name, v, item_type) for v in items)
-        if len(items) != len(args):
-            raise ValueError(f"{prior} prior option {name}={value!r}: expected {len(args)} values")
-        return tuple(_coerce(prior, name, v, a) for v, a in zip(items, args))
-    return value
+    """``value`` as the field's declared type (the one parser of :mod:`animus3d_io.options`), or a
+    ValueError naming the prior and the option."""
+    try:
+        return parse_value(annotation, value)
+    except OptionValueError as exc:
+        raise ValueError(f"{prior} prior option {name}={value!r}: {exc}") from None
 
 
 def parse_options(cls: type[C], prior: str, options: dict[str, Any]) -> C:

@@ -10,11 +10,13 @@ Everything here is generic (no format knowledge). Values are float32 and valid f
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from animus3d_io import BakedMotion, Metadata, SplatAsset, Splats
+from animus3d_io import BakedMotion, CoordinateFrame, Metadata, SplatAsset, Splats
 
 F32 = np.float32
 
@@ -143,3 +145,14 @@ def assets(draw: st.DrawFn, animated: bool | None = None, max_n: int = 10, max_f
     color = draw(st.sampled_from(["srgb_rec709_display", "lin_rec709_display"]))
     md = Metadata(name=draw(st.text(max_size=8)), fps=None, frame=frame, color_space=color)
     return SplatAsset(s, motion, md)
+
+
+def all_frame_codes() -> list[str]:
+    """Every valid three-letter coordinate frame (48: each axis once, either sign)."""
+    codes = []
+    for p in itertools.product("RLUDFB", repeat=3):
+        try:
+            codes.append(CoordinateFrame("".join(p)).code)
+        except ValueError:
+            continue
+    return codes

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -12,19 +10,9 @@ from hypothesis import strategies as st
 from animus3d_io import BakedMotion, CoordinateFrame, Metadata, SplatAsset, Splats
 from animus3d_io.quaternions import quat_to_matrix
 from animus3d_io.transforms import TransformedMotion, convert_frame, rotate_sh, sh_basis, transform_asset
+from tests.strategies import all_frame_codes
 
-
-def _all_frame_codes() -> list[str]:
-    codes = []
-    for p in itertools.product("RLUDFB", repeat=3):
-        try:
-            codes.append(CoordinateFrame("".join(p)).code)
-        except ValueError:
-            continue
-    return codes
-
-
-ALL_FRAMES = _all_frame_codes()
+ALL_FRAMES = all_frame_codes()
 
 
 def random_asset(seed: int, n: int = 7, degree: int = 3, frames: int = 3, frame: str = "RDF") -> SplatAsset:

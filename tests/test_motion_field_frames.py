@@ -15,16 +15,16 @@ Rotations are compared as matrices wherever the quaternion sign is legitimately 
 from __future__ import annotations
 
 import importlib
-import itertools
 
 import numpy as np
 import pytest
 
 import animus3d_io
-from animus3d_io import CoordinateFrame, Metadata, SplatAsset, Splats
+from animus3d_io import Metadata, SplatAsset, Splats
 from animus3d_io.field import FieldMotion, bake, evaluate_many, rebake
 from animus3d_io.quaternions import quat_to_matrix
 from animus3d_io.transforms import TransformedMotion, convert_frame, transform_asset
+from tests.strategies import all_frame_codes
 
 from .test_motion_field import random_field, random_splats, tiny_config
 
@@ -32,17 +32,7 @@ bake_module = importlib.import_module("animus3d_io.field.bake")  # the package's
 evaluate_module = importlib.import_module("animus3d_io.field.evaluate")
 
 
-def _all_frame_codes() -> list[str]:
-    codes = []
-    for p in itertools.product("RLUDFB", repeat=3):
-        try:
-            codes.append(CoordinateFrame("".join(p)).code)
-        except ValueError:
-            continue
-    return codes
-
-
-ALL_FRAMES = _all_frame_codes()
+ALL_FRAMES = all_frame_codes()
 CHAINS = [
     ("RUB",),
     ("FLU",),

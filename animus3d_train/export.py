@@ -1,17 +1,21 @@
-"""From a trained torch motion field to an :class:`animus3d_io.SplatAsset`: map the field back
-from the unit box to the asset's coordinates, bake T frames, attach both."""
+"""From a trained torch motion field to files: map the field back from the unit box to the asset's
+coordinates, bake T frames, attach both to an :class:`animus3d_io.SplatAsset` (:func:`build_asset`),
+and save it in every requested format with the run's config beside each file (:func:`save_outputs`)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import animus3d_io
 from animus3d_io.asset import Metadata, SplatAsset
 from animus3d_io.field import FieldMotion, MotionField, bake_field
 from animus3d_io.splats import Splats
 
-from .cameras import NormalizeTransform
+from .config import RunConfig
+from .unit_box import NormalizeTransform
 
 
 def field_to_asset_frame(field: MotionField, transform: NormalizeTransform) -> MotionField:
@@ -64,3 +68,23 @@ def build_asset(
     info.update(provenance or {})
     meta = metadata.replace(fps=float(fps), time_range=(float(times[0]), float(times[-1])), provenance=info)
     return SplatAsset(splats=canonical, motion=FieldMotion(mapped, baked), metadata=meta)
+
+
+def save_outputs(asset: SplatAsset, paths: list[Path], config: RunConfig) -> tuple[list[Path], dict[str, str]]:
+    """Save ``asset`` to every path through :func:`animus3d_io.save`, writing ``<path>.config.json`` beside each.
+
+    Returns:
+        ``(written paths, {path: error message})``: a format that fails (or whose module is not
+        there yet) is reported, not raised, so the other formats are still written.
+    """
+    written: list[Path] = []
+    failures: dict[str, str] = {}
+    for p in paths:
+        p = Path(p)
+        try:
+            written.extend(animus3d_io.save(asset, p))
+        except Exception as exc:  # noqa: BLE001 - report every format's failure, keep writing the others
+            failures[str(p)] = f"{type(exc).__name__}: {exc}"
+            continue
+        config.save(p.with_name(p.name + ".config.json"))
+    return written, failures

@@ -2,7 +2,7 @@
 stage 3 (refinement, a later issue), checkpoints, logs, previews and the exported asset.
 
 Only the motion field is optimised; the canonical splats are constants (detached) throughout.
-The object is trained inside the unit box (:func:`~animus3d_train.cameras.normalize_to_unit_box`)
+The object is trained inside the unit box (:func:`~animus3d_train.unit_box.normalize_to_unit_box`)
 and mapped back on export (:mod:`animus3d_train.export`).
 """
 
@@ -23,7 +23,7 @@ from animus3d_io.asset import SplatAsset
 from animus3d_io.field import bounds_for
 
 from . import checkpoint as ckpt
-from .cameras import evaluation_orbit, normalize_to_unit_box, sample_orbit
+from .cameras import evaluation_orbit, sample_orbit
 from .config import RunConfig
 from .guidance import compute_guidance, timestep_at
 from .media import tile_views, write_gif
@@ -32,6 +32,7 @@ from .priors import PriorCondition, VideoPrior
 from .priors.factory import build_prior
 from .regularizers import ARAPRegularizer, tv_3d
 from .render import Cameras, SplatTensors, render
+from .unit_box import normalize_to_unit_box
 
 ADAPTER_FILE = "static_adapter.safetensors"
 """Where stage 1 saves the static adapter, inside the run folder."""
@@ -145,6 +146,9 @@ class Trainer:
         self.field_config = config.field.replace(
             bounds_min=lo, bounds_max=hi, time_range=(0.0, tc.duration), frames=tc.frames
         )
+        # The config that runs, saved as config.json and with every output: the camera and field
+        # values that depend on the asset are resolved here, before anything is written.
+        self.config = config = config.replace(camera=self.camera, field=self.field_config)
         self.times = torch.tensor(self.field_config.frame_times(tc.frames), dtype=torch.float32, device=self.device)
         self.canonical = SplatTensors.from_splats(normalised, device=self.device)
         self.background = torch.tensor(config.render.background, dtype=torch.float32, device=self.device)
@@ -514,24 +518,3 @@ class Trainer:
             provenance,
         )
 
-
-def save_outputs(asset: SplatAsset, paths: list[Path], config: RunConfig) -> tuple[list[Path], dict[str, str]]:
-    """Save ``asset`` to every path through :func:`animus3d_io.save`, writing ``<path>.config.json`` beside each.
-
-    Returns:
-        ``(written paths, {path: error message})``: a format that fails (or whose module is not
-        there yet) is reported, not raised, so the other formats are still written.
-    """
-    import animus3d_io
-
-    written: list[Path] = []
-    failures: dict[str, str] = {}
-    for p in paths:
-        p = Path(p)
-        try:
-            written.extend(animus3d_io.save(asset, p))
-        except Exception as exc:  # noqa: BLE001 - report every format's failure, keep writing the others
-            failures[str(p)] = f"{type(exc).__name__}: {exc}"
-            continue
-        config.save(p.with_name(p.name + ".config.json"))
-    return written, failures

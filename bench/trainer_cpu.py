@@ -24,11 +24,12 @@ import torch
 
 from animus3d_io import Metadata, SplatAsset
 from animus3d_io.samples import figure_splats
-from animus3d_train.cameras import OrbitCameraConfig, normalize_to_unit_box, sample_orbit
-from animus3d_train.cli.demo import demo_config
+from animus3d_train.cameras import OrbitCameraConfig, sample_orbit
+from animus3d_train.demo_preset import demo_config
 from animus3d_train.render import SplatTensors, render
 from animus3d_train.render.torch_ref import ReferenceRasterConfig
 from animus3d_train.trainer import Trainer
+from animus3d_train.unit_box import normalize_to_unit_box
 
 
 def best_of(fn, repeats: int) -> float:

@@ -15,16 +15,9 @@ from hypothesis import strategies as st  # noqa: E402
 from animus3d_io.motion import BakedMotion  # noqa: E402
 from animus3d_io.samples import figure_splats  # noqa: E402
 from animus3d_io.splats import Splats  # noqa: E402
-from animus3d_train.cameras import (  # noqa: E402
-    NormalizeTransform,
-    OrbitCameraConfig,
-    evaluation_orbit,
-    frame_up_and_front,
-    normalize_to_unit_box,
-    orbit_cameras,
-    sample_orbit,
-)
+from animus3d_train.cameras import OrbitCameraConfig, evaluation_orbit, orbit_cameras, sample_orbit  # noqa: E402
 from animus3d_train.render import Cameras  # noqa: E402
+from animus3d_train.unit_box import NormalizeTransform, frame_up_and_front, normalize_to_unit_box  # noqa: E402
 
 
 def _project(cams: Cameras, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,6 +15,7 @@ import animus3d_io  # noqa: E402
 from animus3d_io.asset import Metadata, SplatAsset  # noqa: E402
 from animus3d_io.cli.main import main  # noqa: E402
 from animus3d_io.motion import BakedMotion  # noqa: E402
+from animus3d_train import demo_preset  # noqa: E402
 from animus3d_train.cli import demo  # noqa: E402
 from animus3d_train.cli.preview import render_asset_frames  # noqa: E402
 from animus3d_train.config import RunConfig  # noqa: E402
@@ -132,12 +133,12 @@ def test_animate_cli_with_the_reference_prior_writes_outputs_that_load(tmp_path,
 
 
 def test_demo_config_is_valid_and_is_msd_with_inversion_noise():
-    config = demo.demo_config()
+    config = demo_preset.demo_config()
     assert RunConfig.from_json(config.to_json()) == config
     g = config.guidance
     assert (g.noise, g.static_branch) == ("inversion", "lora")  # the paper's method, not SDS
     assert config.prior == "reference" and config.train.adapter_iters > 0
-    assert demo.demo_config(iters=7).train.iters == 7
+    assert demo_preset.demo_config(iters=7).train.iters == 7
 
 
 def test_demo_entry_point_with_two_steps_writes_everything(tmp_path, capsys):

@@ -14,7 +14,8 @@ torch = pytest.importorskip("torch")
 import animus3d_io  # noqa: E402
 from animus3d_train.checkpoint import find_checkpoint  # noqa: E402
 from animus3d_train.config import RunConfig  # noqa: E402
-from animus3d_train.trainer import Trainer, save_outputs  # noqa: E402
+from animus3d_train.export import save_outputs  # noqa: E402
+from animus3d_train.trainer import Trainer  # noqa: E402
 
 from ._trainer_scenes import post_and_arm, tiny_config  # noqa: E402
 
@@ -30,9 +31,10 @@ def _format_available(module: str) -> str | None:
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     root = tmp_path_factory.mktemp("e2e")
-    config = tiny_config(iters=6, checkpoint_every=3, preview_every=3, adapter_iters=4)
-    result = Trainer(config, post_and_arm(120), root / "run", quiet=True).run()
-    return config, result, root
+    placeholder = tiny_config(iters=6, checkpoint_every=3, preview_every=3, adapter_iters=4)
+    trainer = Trainer(placeholder, post_and_arm(120), root / "run", quiet=True)
+    result = trainer.run()
+    return trainer.config, result, root, trainer, placeholder
 
 
 @pytest.mark.parametrize("suffix, module", [(".usdc", "animus3d_io.formats.usd"), (".glb", "animus3d_io.formats.gltf")])
@@ -40,12 +42,12 @@ def test_tiny_run_writes_a_file_animus3d_io_reads_back(finished, suffix, module)
     reason = _format_available(module)
     if reason:
         pytest.skip(reason)
-    config, result, root = finished
+    config, result, root, *_ = finished
     out = root / f"walk{suffix}"
     written, failures = save_outputs(result.asset, [out], config)
     assert not failures, failures
     assert out in written and out.exists()
-    assert (root / f"walk{suffix}.config.json").exists()
+    assert RunConfig.load(root / f"walk{suffix}.config.json").to_json() == config.to_json()
     back = animus3d_io.load(out)
     if back.metadata.frame.code != result.asset.metadata.frame.code:  # e.g. USD is Y-up, the input RDF
         from animus3d_io.transforms import convert_frame
@@ -59,8 +61,27 @@ def test_tiny_run_writes_a_file_animus3d_io_reads_back(finished, suffix, module)
     np.testing.assert_allclose(back.splats.means, result.asset.splats.means, atol=1e-6)
 
 
+def test_config_json_records_the_camera_and_field_values_that_ran(finished):
+    config, result, _, trainer, placeholder = finished
+    saved = RunConfig.load(result.run_dir / "config.json")
+    assert saved.to_json() == config.to_json()
+    tf = trainer.transform
+    assert saved.camera.up == tf.up and saved.camera.front == tf.front
+    assert saved.camera.object_radius == tf.bounding_radius
+    assert (saved.camera.width, saved.camera.height) == (placeholder.train.resolution,) * 2
+    assert saved.field.bounds_min == trainer.field_config.bounds_min
+    assert saved.field.bounds_max == trainer.field_config.bounds_max
+    assert saved.field.time_range == (0.0, placeholder.train.duration)
+    assert saved.field.frames == placeholder.train.frames
+    # the placeholders were really replaced (the bundled defaults differ from the resolved values)
+    assert saved.camera != placeholder.camera and saved.field != placeholder.field
+    # a run started from the saved config resolves to the same config
+    again = Trainer(saved, post_and_arm(120), result.run_dir.with_name("again"), quiet=True)
+    assert again.config.to_json() == saved.to_json()
+
+
 def test_run_folder_holds_log_previews_and_safe_checkpoints(finished):
-    config, result, _ = finished
+    config, result, *_ = finished
     run = result.run_dir
     assert RunConfig.load(run / "config.json").to_json() == config.to_json()
     lines = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]

@@ -148,8 +148,9 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Train, export and report; non-zero when any output failed."""
+    from ..export import save_outputs
     from ..priors.weights import PriorWeightsError
-    from ..trainer import Trainer, save_outputs
+    from ..trainer import Trainer
 
     try:
         config = config_from_args(args)
@@ -173,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"animus3d animate: error: {exc}", file=sys.stderr)
         return 2
     result = trainer.run(resume=args.resume)
-    written, failures = save_outputs(result.asset, outputs, config)
+    written, failures = save_outputs(result.asset, outputs, trainer.config)
     print(
         f"animus3d animate: {asset.count} splats, {result.steps} MSD steps in {result.seconds:.1f} s "
         f"(prior: {trainer.prior.describe()})"

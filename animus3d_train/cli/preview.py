@@ -21,9 +21,10 @@ from animus3d_io.asset import SplatAsset
 from animus3d_io.motion import BakedMotion
 from animus3d_io.splats import Splats
 
-from ..cameras import NormalizeTransform, OrbitCameraConfig, frame_up_and_front, orbit_cameras
+from ..cameras import OrbitCameraConfig, orbit_cameras
 from ..media import VIDEO_SUFFIXES, mp4_available, tile_views, write_animation
 from ..render import Cameras, SplatTensors, render
+from ..unit_box import NormalizeTransform, frame_up_and_front
 
 DEFAULT_FPS = 8.0
 """Playback rate when neither ``--fps`` nor the asset gives one."""

@@ -160,35 +160,75 @@ def project(splats: SplatTensors, cameras: Cameras, config: ReferenceRasterConfi
     )
 
 
-def _composite(
-    means2d: Tensor, conics: Tensor, opac: Tensor, colors: Tensor, slot_ok: Tensor, pix: Tensor, background: Tensor,
-    alpha_max: float, alpha_min: float, t_min: float,
-) -> tuple[Tensor, Tensor]:  # fmt: skip
-    """Front-to-back compositing of K depth-sorted splats at P pixels of I images.
+@dataclass(frozen=True, eq=False)
+class _ImageSplats:
+    """Every image's splats, flattened over (camera, frame) into I images, ready for tiling.
 
-    Args:
-        means2d: ``[I, K, 2]``; conics ``[I, K, 3]``; opac ``[I, K]``; colors ``[I, K, 3]``;
-        slot_ok: ``[I, K]`` bool, False for padding slots; pix ``[P, 2]`` pixel centres; background ``[3]``.
+    Attributes:
+        means2d: ``[I, N, 2]`` pixel positions; conics ``[I, N, 3]``; opac ``[I, N]`` linear α;
+            colors ``[I, N, 3]``.
+        drawable: ``[I, N]`` bool, valid projection and α ≥ ``alpha_min``.
+        mu: ``[I, N, 2]`` ``means2d`` without gradient (for culling).
+        reach: ``[I, N, 2]`` conservative x and y reach in pixels (module docstring), no gradient.
+        sort_key: ``[I, N]`` camera depth, no gradient.
+    """
+
+    means2d: Tensor
+    conics: Tensor
+    opac: Tensor
+    colors: Tensor
+    drawable: Tensor
+    mu: Tensor
+    reach: Tensor
+    sort_key: Tensor
+
+
+@dataclass(frozen=True, eq=False)
+class _SortedSplats:
+    """The K depth-sorted splats of one tile in I images (padded), ``[I, K, ...]``.
+
+    Attributes:
+        means2d: ``[I, K, 2]``; conics ``[I, K, 3]``; opac ``[I, K]``; colors ``[I, K, 3]``.
+        slot_ok: ``[I, K]`` bool, False for padding slots.
+    """
+
+    means2d: Tensor
+    conics: Tensor
+    opac: Tensor
+    colors: Tensor
+    slot_ok: Tensor
+
+    def part(self, start: int, stop: int) -> _SortedSplats:
+        """Images ``start:stop`` only."""
+        return _SortedSplats(
+            *(t[start:stop] for t in (self.means2d, self.conics, self.opac, self.colors, self.slot_ok))
+        )
+
+
+def _composite(
+    splats: _SortedSplats, pix: Tensor, background: Tensor, config: ReferenceRasterConfig
+) -> tuple[Tensor, Tensor]:
+    """Front-to-back compositing of K depth-sorted splats at P pixels ``pix [P, 2]`` of I images.
 
     Returns:
-        ``(rgb [I, P, 3], alpha [I, P])``.
+        ``(rgb [I, P, 3], alpha [I, P])`` over ``background [3]``.
     """
-    dx = pix[None, :, None, 0] - means2d[:, None, :, 0]  # [I,P,K]
-    dy = pix[None, :, None, 1] - means2d[:, None, :, 1]
-    ca, cb, cc = (conics[:, None, :, i] for i in range(3))
+    dx = pix[None, :, None, 0] - splats.means2d[:, None, :, 0]  # [I,P,K]
+    dy = pix[None, :, None, 1] - splats.means2d[:, None, :, 1]
+    ca, cb, cc = (splats.conics[:, None, :, i] for i in range(3))
     power = 0.5 * (ca * dx * dx + cc * dy * dy) + cb * dx * dy
-    alpha = torch.clamp(opac[:, None, :] * torch.exp(-power), max=alpha_max)
-    keep = (power >= 0) & (alpha >= alpha_min) & slot_ok[:, None, :]
+    alpha = torch.clamp(splats.opac[:, None, :] * torch.exp(-power), max=config.alpha_max)
+    keep = (power >= 0) & (alpha >= config.alpha_min) & splats.slot_ok[:, None, :]
     alpha = torch.where(keep, alpha, torch.zeros_like(alpha))
     one_minus = 1.0 - alpha
     t_after = torch.cumprod(one_minus, dim=-1)
     t_before = torch.cat([torch.ones_like(t_after[..., :1]), t_after[..., :-1]], dim=-1)
     # The pixel stops before the first splat whose T after it is <= t_min; T only falls, so the
     # splats still drawn are exactly those with T after them > t_min.
-    drawn = (t_after > t_min).detach()
+    drawn = (t_after > config.transmittance_min).detach()
     weights = torch.where(drawn, alpha * t_before, torch.zeros_like(alpha))
     acc = weights.sum(-1)
-    rgb = torch.einsum("ipk,ikc->ipc", weights, colors) + (1.0 - acc)[..., None] * background
+    rgb = torch.einsum("ipk,ikc->ipc", weights, splats.colors) + (1.0 - acc)[..., None] * background
     return rgb, acc
 
 
@@ -232,11 +272,8 @@ def rasterize(
         # Conservative reach in pixels, outside which α < alpha_min for sure (module docstring).
         ratio = torch.clamp(opac.detach() / config.alpha_min, min=1.0)
         extent = torch.sqrt(2.0 * torch.log(ratio))
-        reach_x = extent * torch.sqrt(cov2d[..., 0].detach().clamp_min(0)) + 1.0
-        reach_y = extent * torch.sqrt(cov2d[..., 2].detach().clamp_min(0)) + 1.0
-        mu = means2d.detach()
-        sort_key = depths.detach()
-    dtype, device = means2d.dtype, means2d.device
+        reach = torch.stack([extent * torch.sqrt(cov2d[..., i].detach().clamp_min(0)) + 1.0 for i in (0, 2)], dim=-1)
+    image_splats = _ImageSplats(means2d, conics, opac, colors, drawable, means2d.detach(), reach, depths.detach())
     ts = config.tile_size
     rows_rgb, rows_acc = [], []
     for y0 in range(0, height, ts):
@@ -244,10 +281,7 @@ def rasterize(
         tiles_rgb, tiles_acc = [], []
         for x0 in range(0, width, ts):
             x1 = min(x0 + ts, width)
-            rgb, acc = _render_tile(
-                means2d, conics, opac, colors, drawable, background, mu, reach_x, reach_y, sort_key,
-                (x0, x1, y0, y1), dtype, device, config,
-            )  # fmt: skip
+            rgb, acc = _render_tile(image_splats, background, (x0, x1, y0, y1), config)
             tiles_rgb.append(rgb.reshape(nimg, y1 - y0, x1 - x0, 3))
             tiles_acc.append(acc.reshape(nimg, y1 - y0, x1 - x0))
         rows_rgb.append(torch.cat(tiles_rgb, dim=2))
@@ -258,13 +292,13 @@ def rasterize(
 
 
 def _render_tile(
-    means2d: Tensor, conics: Tensor, opac: Tensor, colors: Tensor, drawable: Tensor, background: Tensor,
-    mu: Tensor, reach_x: Tensor, reach_y: Tensor, sort_key: Tensor, box: tuple[int, int, int, int],
-    dtype: torch.dtype, device: torch.device, config: ReferenceRasterConfig,
-) -> tuple[Tensor, Tensor]:  # fmt: skip
-    """One tile ``[x0, x1) × [y0, y1)`` of every image → ``(rgb [I, P, 3], acc [I, P])``."""
+    splats: _ImageSplats, background: Tensor, box: tuple[int, int, int, int], config: ReferenceRasterConfig
+) -> tuple[Tensor, Tensor]:
+    """One tile ``box = (x0, x1, y0, y1)``, i.e. ``[x0, x1) × [y0, y1)``, of every image →
+    ``(rgb [I, P, 3], acc [I, P])``."""
     x0, x1, y0, y1 = box
-    nimg = means2d.shape[0]
+    nimg = splats.means2d.shape[0]
+    dtype, device = splats.means2d.dtype, splats.means2d.device
     ys, xs = torch.meshgrid(
         torch.arange(y0, y1, device=device, dtype=dtype) + 0.5,
         torch.arange(x0, x1, device=device, dtype=dtype) + 0.5,
@@ -273,29 +307,32 @@ def _render_tile(
     pix = torch.stack([xs.reshape(-1), ys.reshape(-1)], dim=-1)  # [P,2]
     npix = pix.shape[0]
     with torch.no_grad():
-        mask = drawable.clone()
+        mask = splats.drawable.clone()
         if config.cull:
-            mask &= (mu[..., 0] + reach_x >= x0 + 0.5) & (mu[..., 0] - reach_x <= x1 - 0.5)
-            mask &= (mu[..., 1] + reach_y >= y0 + 0.5) & (mu[..., 1] - reach_y <= y1 - 0.5)
+            mu, reach = splats.mu, splats.reach
+            mask &= (mu[..., 0] + reach[..., 0] >= x0 + 0.5) & (mu[..., 0] - reach[..., 0] <= x1 - 0.5)
+            mask &= (mu[..., 1] + reach[..., 1] >= y0 + 0.5) & (mu[..., 1] - reach[..., 1] <= y1 - 0.5)
         counts = mask.sum(dim=1)
         k = int(counts.max().item()) if nimg else 0
     if k == 0:
         rgb = background.to(dtype).expand(nimg, npix, 3)
         return rgb, torch.zeros((nimg, npix), dtype=dtype, device=device)
     with torch.no_grad():
-        key = torch.where(mask, sort_key, torch.full_like(sort_key, math.inf))
+        key = torch.where(mask, splats.sort_key, torch.full_like(splats.sort_key, math.inf))
         idx = torch.sort(key, dim=1, stable=True).indices[:, :k]  # front to back, drawable first
         slot_ok = torch.arange(k, device=device)[None, :] < counts[:, None]
-    args = (_gather(means2d, idx), _gather(conics, idx), _gather(opac, idx), _gather(colors, idx), slot_ok)
+    tile = _SortedSplats(
+        _gather(splats.means2d, idx), _gather(splats.conics, idx), _gather(splats.opac, idx),
+        _gather(splats.colors, idx), slot_ok,
+    )  # fmt: skip
     step = max(1, config.max_chunk_elements // max(1, npix * k))
-    consts = (config.alpha_max, config.alpha_min, config.transmittance_min)
     out_rgb, out_acc = [], []
     for i0 in range(0, nimg, step):
-        part = [a[i0 : i0 + step] for a in args]
+        part = tile.part(i0, i0 + step)
         if config.checkpoint and torch.is_grad_enabled():
-            rgb, acc = _checkpoint(_composite, *part, pix, background, *consts, use_reentrant=False)
+            rgb, acc = _checkpoint(_composite, part, pix, background, config, use_reentrant=False)
         else:
-            rgb, acc = _composite(*part, pix, background, *consts)
+            rgb, acc = _composite(part, pix, background, config)
         out_rgb.append(rgb)
         out_acc.append(acc)
     return torch.cat(out_rgb, dim=0), torch.cat(out_acc, dim=0)

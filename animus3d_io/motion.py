@@ -3,33 +3,58 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from .errors import Problem
 from .quaternions import slerp
 from .splats import Splats
+from .validate import motion_problems
 
 
 @runtime_checkable
 class Motion(Protocol):
-    """What can sit in ``SplatAsset.motion``: baked frames, or (later) a neural motion field.
+    """What can sit in ``SplatAsset.motion``: :class:`BakedMotion` frames, a motion field
+    (:class:`animus3d_io.field.FieldMotion`), or either seen through a frame change
+    (:class:`animus3d_io.transforms.TransformedMotion`).
 
-    Every motion can be turned into baked frames, which is what formats without a native
-    representation write.
-
-    Optional members, looked up with ``hasattr``/``getattr`` (a wrapper such as
-    :class:`~animus3d_io.transforms.TransformedMotion` forwards each one its inner motion has):
-    ``time_range`` ``(start, end)`` seconds; ``sample(t, canonical) -> Splats`` the exact splats at
-    ``t`` seconds (without it, baked frames are interpolated); ``validate(n) -> list[Problem]``;
-    ``changing`` and ``nbytes`` (as on :class:`BakedMotion`); ``authoritative`` (as on
-    ``FieldMotion``).
+    Every motion offers all of these members, so code asks the motion, never ``hasattr``. Every
+    motion can be turned into baked frames, which is what formats without a native representation
+    write.
     """
 
-    kind: str
+    @property
+    def kind(self) -> str:
+        """``"baked"`` or ``"field"`` (a frame change keeps the kind of the motion it wraps)."""
+        ...
+
+    @property
+    def time_range(self) -> tuple[float, float]:
+        """``(start, end)`` seconds the motion is defined over."""
+        ...
+
+    @property
+    def changing(self) -> tuple[str, ...]:
+        """Names of the per-splat attributes it animates (``"means"``, ``"quats"``, …)."""
+        ...
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes its arrays hold."""
+        ...
+
+    def sample(self, t: float, canonical: Splats) -> Splats:
+        """The N splats at ``t`` seconds, as exactly as the motion knows them (a field is evaluated,
+        baked frames are interpolated)."""
+        ...
 
     def to_baked(self, canonical: Splats, times: np.ndarray | None = None) -> BakedMotion:
-        """Baked frames at ``times`` (seconds), or at the motion's own frames when None."""
+        """Baked frames at ``times [T]`` seconds, or at the motion's own frames when None."""
+        ...
+
+    def validate(self, n: int) -> list[Problem]:
+        """Located problems for an asset of ``n`` canonical splats (empty: valid)."""
         ...
 
 
@@ -55,7 +80,7 @@ class BakedMotion:
     quats: np.ndarray | None = None
     scales: np.ndarray | None = None
     opacities: np.ndarray | None = None
-    kind: str = "baked"
+    kind: ClassVar[str] = "baked"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "times", np.ascontiguousarray(np.asarray(self.times, np.float64)))
@@ -92,6 +117,11 @@ class BakedMotion:
     def to_baked(self, canonical: Splats, times: np.ndarray | None = None) -> BakedMotion:
         """Itself, or itself resampled at ``times``."""
         return self if times is None else self.resample_at(canonical, times)
+
+    def validate(self, n: int) -> list[Problem]:
+        """Located problems of these frames for ``n`` canonical splats (shapes, finite values,
+        unit quaternions, σ ≥ 0, α in [0, 1], strictly increasing times)."""
+        return motion_problems(self, n)
 
     def frame(self, k: int, canonical: Splats) -> Splats:
         """Frame ``k`` as a full :class:`Splats` (negative k counts from the end)."""

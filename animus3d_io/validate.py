@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .activations import sh_degree_from_count
-from .asset import COLOR_SPACES, SplatAsset
 from .errors import Problem, ValidationError
-from .motion import BakedMotion
+from .metadata import COLOR_SPACES
 from .splats import Splats
+
+if TYPE_CHECKING:
+    from .asset import SplatAsset
+    from .motion import BakedMotion
 
 QUAT_NORM_TOLERANCE = 1e-3
 """A quaternion counts as unit when ``| ‖q‖ − 1 | ≤ QUAT_NORM_TOLERANCE`` (covers half floats)."""
@@ -127,9 +132,7 @@ def validate(asset: SplatAsset | Splats) -> list[Problem]:
         return _splat_checks("splats", asset, asset.count)
     n = asset.splats.count
     out = _splat_checks("splats", asset.splats, n)
-    if isinstance(asset.motion, BakedMotion):
-        out += _motion_checks(asset.motion, n)
-    elif asset.motion is not None and hasattr(asset.motion, "validate"):
+    if asset.motion is not None:
         out += list(asset.motion.validate(n))
     md = asset.metadata
     if md.color_space not in COLOR_SPACES:

@@ -50,18 +50,6 @@ TRAIN_FORBIDDEN = ("animus3d_io.formats", "animus3d_io.registry")
 # list cannot go stale.
 TRAIN_FORMATS_ALLOWED: dict[tuple[str, str], str] = {}
 
-# Cycles that only function-level imports hide (they break rule 4 once those imports count). The second cycle test
-# is xfail(strict=True) while these exist, so it starts passing - and fails as XPASS - the day they are gone.
-KNOWN_HIDDEN_CYCLES = (
-    {"animus3d_io.asset", "animus3d_io.validate"},
-    {"animus3d_io.field.model", "animus3d_io.field.bake", "animus3d_io.field.evaluate"},
-)
-HIDDEN_CYCLES_REASON = (
-    "import cycles hidden by function-level imports: animus3d_io.asset <-> animus3d_io.validate, and "
-    "animus3d_io.field.model <-> animus3d_io.field.bake <-> animus3d_io.field.evaluate (issue 11)"
-)
-
-
 @dataclass(frozen=True)
 class Import:
     """One imported module, as one ``import`` or ``from ... import`` statement names it."""
@@ -373,22 +361,13 @@ def test_no_import_cycles_at_import_time(project):
         pytest.fail("import cycles among modules (top-level imports):\n" + "\n".join(cycles))
 
 
-@pytest.mark.xfail(strict=True, reason=HIDDEN_CYCLES_REASON)
 def test_no_import_cycles_counting_function_level_imports(project):
+    """A function-level import hides a cycle until the function runs; it counts here (issue 11 ended the last two:
+    asset <-> validate and field.model <-> bake <-> evaluate)."""
     modules, imports = project
     cycles = describe_cycles(import_graph(imports, modules, count_functions=True), ROOT)
     if cycles:
         pytest.fail("import cycles among modules (function-level imports counted):\n" + "\n".join(cycles))
-
-
-def test_no_new_cycles_hidden_by_function_level_imports(project):
-    """While the test above is xfail, this one keeps a new hidden cycle from hiding behind the known ones."""
-    modules, imports = project
-    graph = import_graph(imports, modules, count_functions=True)
-    new = [c for c in strongly_connected(graph) if not any(set(c) <= known for known in KNOWN_HIDDEN_CYCLES)]
-    if new:
-        lines = describe_cycles({m: [e for e in graph[m] if any(m in c for c in new)] for m in graph}, ROOT)
-        pytest.fail("new import cycles through function-level imports:\n" + "\n".join(lines))
 
 
 # -- the checker itself, on a made-up package: each rule must catch what it is for ----------------------------

@@ -21,15 +21,15 @@ import pytest
 
 import animus3d_io
 from animus3d_io import Metadata, SplatAsset, Splats
-from animus3d_io.field import FieldMotion, bake, evaluate_many, rebake
+from animus3d_io.field import FieldMotion, bake, evaluate_many, field_view, rebake
+from animus3d_io.motion import Motion
 from animus3d_io.quaternions import quat_to_matrix
 from animus3d_io.transforms import TransformedMotion, convert_frame, transform_asset
 from tests.strategies import all_frame_codes
 
 from .test_motion_field import random_field, random_splats, tiny_config
 
-bake_module = importlib.import_module("animus3d_io.field.bake")  # the package's ``bake`` is the function
-evaluate_module = importlib.import_module("animus3d_io.field.evaluate")
+field_motion_module = importlib.import_module("animus3d_io.field.motion")  # where the field meets the asset
 
 
 ALL_FRAMES = all_frame_codes()
@@ -82,7 +82,7 @@ class _Spy:
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch):
         self.seen: list[Splats] = []
-        real_bake, real_apply = bake_module.bake_field, evaluate_module.apply_offsets
+        real_bake, real_apply = field_motion_module.bake_field, field_motion_module.apply_offsets
 
         def bake_field(field, canonical, times, *args, **kwargs):
             self.seen.append(canonical)
@@ -92,8 +92,8 @@ class _Spy:
             self.seen.append(canonical)
             return real_apply(canonical, offsets)
 
-        monkeypatch.setattr(bake_module, "bake_field", bake_field)
-        monkeypatch.setattr(evaluate_module, "apply_offsets", apply_offsets)
+        monkeypatch.setattr(field_motion_module, "bake_field", bake_field)
+        monkeypatch.setattr(field_motion_module, "apply_offsets", apply_offsets)
 
     def assert_all_exactly(self, canonical: Splats) -> None:
         assert self.seen, "the field was never evaluated"
@@ -138,29 +138,35 @@ def test_wrapper_forwards_what_the_field_motion_offers():
     rub = convert_frame(asset, "RUB")
     motion = rub.motion
     assert isinstance(motion, TransformedMotion)
-    assert motion.kind == "field" and motion.authoritative == "field"
+    assert isinstance(motion, Motion)
+    assert motion.kind == "field" and field_view(motion).motion.authoritative == "field"
     assert motion.changing == asset.motion.changing == ("means", "quats", "scales", "opacities")
     assert motion.nbytes == asset.motion.nbytes
-    assert hasattr(motion, "sample") and hasattr(motion, "time_range")
+    assert motion.time_range == asset.motion.time_range
     assert animus3d_io.validate(rub) == []
     cached = rebake(rub, fps=4.0)
-    assert cached.motion.cache_problems(cached.splats) == []
+    assert isinstance(cached.motion, TransformedMotion)  # rebake keeps the frame change around the field
+    assert field_view(cached.motion).cache_problems(cached.splats) == []
 
 
-def test_wrapper_hides_what_the_inner_motion_lacks():
-    """A motion without ``sample``/``time_range`` stays without them once wrapped (hasattr is honest)."""
-
-    class Frames:
-        kind = "custom"
-
-        def to_baked(self, canonical, times=None):
-            return FieldMotion(random_field(tiny_config())).to_baked(canonical, times)
-
-    asset = _field_asset().replace(motion=Frames())
-    rub = convert_frame(asset, "RUB")
-    assert not hasattr(rub.motion, "sample") and not hasattr(rub.motion, "time_range")
-    assert rub.time_range is None
-    assert rub.splats_at(1.0).count == asset.count
+def test_every_motion_kind_offers_the_whole_protocol():
+    """Baked frames, a field, and both behind a frame change: every member of ``Motion`` answers."""
+    asset = _field_asset(seed=5)
+    baked_asset = asset.replace(motion=asset.motion.to_baked(asset.splats, TIMES))
+    for a in (asset, baked_asset, convert_frame(asset, "RUB"), convert_frame(baked_asset, "FLU")):
+        m = a.motion
+        assert isinstance(m, Motion), type(m)
+        assert m.kind in ("field", "baked")
+        t0, t1 = m.time_range
+        assert t0 < t1 and a.time_range is not None
+        assert "means" in m.changing and m.nbytes > 0
+        assert m.validate(a.count) == []
+        mid = 0.5 * (t0 + t1)
+        np.testing.assert_allclose(a.splats_at(mid).means, m.sample(mid, a.splats).means)
+        assert m.to_baked(a.splats, TIMES).num_frames == TIMES.size
+    assert field_view(baked_asset.motion) is None and field_view(None) is None
+    assert field_view(convert_frame(asset, "RUB").motion).sim is not None
+    assert field_view(asset.motion).sim is None
 
 
 # ------------------------------------------------------------------------------------ bug 2
@@ -251,7 +257,7 @@ def test_bake_and_rebake_of_a_wrapped_field(monkeypatch):
     own = asset.motion.to_baked(asset.splats, cache.times)
     for k in range(cache.num_frames):
         _assert_same_splats(cache.frame(k, again.splats), _converted(own.frame(k, asset.splats), "RDF", "RUB"))
-    assert again.motion.cache_problems(again.splats) == []
+    assert field_view(again.motion).cache_problems(again.splats) == []
 
 
 # ------------------------------------------------------------------------------------ through files
@@ -280,7 +286,7 @@ def test_rdf_field_asset_saved_and_loaded_keeps_its_rotations(tmp_path, suffix):
         got = back.splats_at(t)
         np.testing.assert_allclose(_rotations(got.quats), _rotations(want.quats), atol=1e-4, err_msg=f"t={t}")
         np.testing.assert_allclose(got.means, want.means, atol=1e-4, err_msg=f"t={t}")
-    assert back.motion.cache_problems(back.splats) == []
+    assert field_view(back.motion).cache_problems(back.splats) == []
     home = convert_frame(back, "RDF")  # back in the field's frame: the field itself, on its own splats
     assert isinstance(home.motion, FieldMotion)
     np.testing.assert_allclose(home.splats.quats, asset.splats.quats, atol=1e-6)  # sign included

@@ -1,4 +1,9 @@
-"""``animus3d bake IN OUT --fps 30 [--frames N]``: re-bake an asset's motion field and save it."""
+"""``animus3d bake IN OUT --fps 30 [--frames N]``: re-bake an asset's motion field and save it.
+
+The input is read as ``info``, ``validate`` and ``convert`` read it: a crash-prone format (USD) in a child
+process (:func:`animus3d_io.isolation.contain`), so that a file that crashes OpenUSD's parser gives a
+located error instead of killing the command.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,9 @@ import sys
 from pathlib import Path
 
 from ..api import load, save
-from ..field import rebake
-from .info import motion_field_of
+from ..field import field_view, rebake
+from ..isolation import contain
+from ..registry import by_name, detect_for_reading
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,9 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    asset = load(args.input, format=args.input_format)
-    if motion_field_of(asset.motion) is None:
-        kind = "static" if asset.motion is None else getattr(asset.motion, "kind", type(asset.motion).__name__)
+    source = by_name(args.input_format) if args.input_format else detect_for_reading(args.input)
+    asset = contain(source.name, args.input, load, args.input, format=source.name)  # a USD crash: an error
+    if field_view(asset.motion) is None:
+        kind = "static" if asset.motion is None else asset.motion.kind
         print(f"animus3d bake: error: {args.input}: holds no motion field (its motion is {kind}); "
               "only an asset with a field can be re-baked", file=sys.stderr)
         return 1

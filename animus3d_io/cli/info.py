@@ -9,6 +9,7 @@ import numpy as np
 
 from ..api import load
 from ..asset import SplatAsset
+from ..field import field_view
 from ..isolation import contain
 from ..progress import progress
 from ..registry import by_name, detect_for_reading
@@ -45,16 +46,6 @@ def bounds_over_time(asset: SplatAsset) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def motion_field_of(motion: object) -> object | None:
-    """The motion field inside a motion (also through a frame change's wrapper), or None."""
-    while motion is not None:
-        field = getattr(motion, "field", None)
-        if field is not None:
-            return field
-        motion = getattr(motion, "inner", None)
-    return None
-
-
 def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
     """``(label, text)`` rows describing an asset."""
     md = asset.metadata
@@ -67,10 +58,10 @@ def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
     if motion is None:
         rows.append(("motion", "static"))
     else:
-        rows.append(("motion", getattr(motion, "kind", type(motion).__name__)))
-        field = motion_field_of(motion)
-        if field is not None:
-            for key, value in field.summary().items():
+        rows.append(("motion", motion.kind))
+        view = field_view(motion)
+        if view is not None:
+            for key, value in view.field.summary().items():
                 rows.append((f"field {key}", str(value)))
         if baked is not None:
             t0, t1 = baked.time_range
@@ -85,9 +76,9 @@ def summarize(asset: SplatAsset) -> list[tuple[str, str]]:
     rows.append(("metres per unit", f"{md.meters_per_unit:g}"))
     rows.append(("colour space", md.color_space))
     memory = s.nbytes + (baked.nbytes if baked is not None else 0)
-    field = motion_field_of(motion)
-    if field is not None:
-        memory += int(getattr(field, "nbytes", 0))
+    view = field_view(motion)
+    if view is not None:
+        memory += view.field.nbytes
     rows.append(("memory", _bytes(memory)))
     return rows
 

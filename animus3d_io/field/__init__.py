@@ -8,10 +8,11 @@ The same field is trained by ``animus3d_train.motion_field.TorchMotionField``.
 See ``docs/motion_field.md``.
 """
 
-from .bake import bake, bake_field, bake_times, rebake
+from .bake import bake_field
 from .config import HEAD_KINDS, PLANES, GridConfig, HeadConfig, MLPConfig, MotionFieldConfig, bounds_for
 from .evaluate import FieldOffsets, apply_offsets, evaluate, evaluate_many
-from .model import FieldMotion, MotionField
+from .model import MotionField
+from .motion import FieldMotion, FieldView, bake, bake_times, field_view, rebake
 from .storage import load_field, save_field
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "PLANES",
     "FieldMotion",
     "FieldOffsets",
+    "FieldView",
     "GridConfig",
     "HeadConfig",
     "MLPConfig",
@@ -31,6 +33,7 @@ __all__ = [
     "bounds_for",
     "evaluate",
     "evaluate_many",
+    "field_view",
     "load_field",
     "rebake",
     "save_field",

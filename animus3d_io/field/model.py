@@ -1,4 +1,5 @@
-"""The motion field as data (:class:`MotionField`) and as an asset's motion (:class:`FieldMotion`)."""
+"""The motion field as data: :class:`MotionField`, a frozen config plus named float32 arrays.
+As an asset's motion it is wrapped by :class:`animus3d_io.field.motion.FieldMotion`."""
 
 from __future__ import annotations
 
@@ -8,8 +9,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import FormatError, Problem
-from ..motion import BakedMotion
-from ..splats import Splats
 from .config import PLANES, MotionFieldConfig
 
 SPACE_PLANE_INIT = (0.1, 0.5)
@@ -164,121 +163,3 @@ class MotionField:
                                        "plane is all zeros: every feature of this level is zero",
                                        severity="warning"))
         return out
-
-
-class FieldMotion:
-    """An asset motion given by a :class:`MotionField`, with an optional cache of baked frames.
-
-    The field is authoritative: :attr:`baked` only caches frames baked from it (writers may also
-    write them as plain frames for readers that do not know the field). ``asset.motion`` may hold
-    a FieldMotion wherever it may hold a :class:`~animus3d_io.motion.BakedMotion`.
-
-    Args:
-        field: the motion field.
-        baked: frames baked from ``field``, or None.
-    """
-
-    kind = "field"
-    authoritative = "field"
-
-    def __init__(self, field: MotionField, baked: BakedMotion | None = None):
-        if not isinstance(field, MotionField):
-            raise TypeError(f"field must be a MotionField, not {type(field).__name__}")
-        if baked is not None and not isinstance(baked, BakedMotion):
-            raise TypeError(f"baked must be a BakedMotion or None, not {type(baked).__name__}")
-        self.field = field
-        self.baked = baked
-
-    @property
-    def time_range(self) -> tuple[float, float]:
-        """The field's ``(t0, t1)`` seconds."""
-        return self.field.time_range
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes held by the field and the baked cache."""
-        return self.field.nbytes + (0 if self.baked is None else self.baked.nbytes)
-
-    @property
-    def changing(self) -> tuple[str, ...]:
-        """Names of the per-splat attributes this motion animates."""
-        names = {"dpos": "means", "drot": "quats", "dscale": "scales", "dopacity": "opacities"}
-        return tuple(names[h] for h in self.field.config.head_names)
-
-    def with_baked(self, baked: BakedMotion | None) -> FieldMotion:
-        """A copy whose cache is ``baked``."""
-        return FieldMotion(self.field, baked)
-
-    def to_baked(self, canonical: Splats, times: np.ndarray | None = None) -> BakedMotion:
-        """Baked frames of ``canonical``.
-
-        Args:
-            canonical: the asset's canonical splats.
-            times: ``[T]`` seconds to evaluate the field at; None returns the cached frames, or
-                (no cache) bakes ``config.frames`` evenly spaced frames over the time range.
-                Times equal to the cache's return the cache.
-        """
-        from .bake import bake_field
-
-        if times is None:
-            if self.baked is not None:
-                return self.baked
-            times = self.field.config.frame_times()
-        times = np.asarray(times, dtype=np.float64)
-        if self.baked is not None and np.array_equal(times, self.baked.times) and self.baked.offsets.shape[1] == \
-                canonical.count:
-            return self.baked
-        return bake_field(self.field, canonical, times)
-
-    def sample(self, t: float, canonical: Splats) -> Splats:
-        """The splats at time ``t`` seconds, evaluated from the field (not interpolated)."""
-        from .evaluate import apply_offsets, evaluate
-
-        return apply_offsets(canonical, evaluate(self.field, canonical.means, float(t)))
-
-    def validate(self, n: int) -> list[Problem]:
-        """Located problems for an asset of ``n`` canonical splats (the baked cache included)."""
-        from ..validate import motion_problems
-
-        out = self.field.problems()
-        if self.baked is not None:
-            for p in motion_problems(self.baked, n):
-                out.append(Problem(p.attribute.replace("motion.", "motion.baked.", 1), p.index, p.value,
-                                   p.message, p.count, p.severity))
-        return out
-
-    def cache_problems(self, canonical: Splats, atol: float = 1e-4) -> list[Problem]:
-        """Whether the baked cache agrees with the field: one Problem per frame that differs.
-
-        Args:
-            canonical: the asset's canonical splats.
-            atol: largest absolute difference allowed in any offset or attribute (a quaternion is
-                compared with the field's up to its sign).
-        """
-        if self.baked is None:
-            return []
-        from .bake import bake_field
-
-        fresh = bake_field(self.field, canonical, self.baked.times)
-        out = []
-        for name in ("offsets", "quats", "scales", "opacities"):
-            a, b = getattr(self.baked, name), getattr(fresh, name)
-            if (a is None) != (b is None):
-                out.append(Problem(f"motion.baked.{name}", None, None,
-                                   "present in one of the cache and the field but not the other"))
-                continue
-            if a is None:
-                continue
-            diff = np.abs(a.astype(np.float64) - b)
-            if name == "quats":  # q and −q are the same orientation (a glTF writer aligns hemispheres)
-                diff = np.minimum(diff.max(axis=-1), np.abs(a.astype(np.float64) + b).max(axis=-1))
-            diff = diff.reshape(a.shape[0], -1).max(axis=1)
-            bad = np.flatnonzero(diff > atol)
-            if bad.size:
-                out.append(Problem(f"motion.baked.{name}", int(bad[0]), float(diff[bad[0]]),
-                                   f"cached frame differs from the field by more than {atol}", count=int(bad.size)))
-        return out
-
-    def __repr__(self) -> str:
-        cache = "no cache" if self.baked is None else f"{self.baked.num_frames} baked frames"
-        return f"FieldMotion({self.field!r}, {cache})"

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..asset import SplatAsset
+from ..errors import Problem
 from ..frame import CoordinateFrame, as_frame
 from ..motion import BakedMotion, Motion
 from ..quaternions import matrix_to_quat, quat_multiply
@@ -296,9 +297,9 @@ class TransformedMotion:
     was made for: a motion field adds Δq to q before normalising, and −q + Δq is a different
     rotation than q + Δq.
 
-    Attributes of the inner motion that code inspects with ``hasattr``/``getattr``
-    (``time_range``, ``sample``, ``changing``, ``nbytes``, ``authoritative``) are forwarded, and
-    absent exactly when the inner motion lacks them. Time is unchanged by a similarity.
+    Every member of the :class:`~animus3d_io.motion.Motion` protocol is forwarded to the inner
+    motion (time is unchanged by a similarity). To reach a motion field behind the wrapper, use
+    :func:`animus3d_io.field.field_view`.
 
     Attributes:
         inner: the wrapped motion.
@@ -318,40 +319,25 @@ class TransformedMotion:
         """The wrapped motion's kind."""
         return self.inner.kind
 
-    def _inner_attribute(self, name: str) -> object:
-        try:
-            return getattr(self.inner, name)
-        except AttributeError:
-            raise AttributeError(f"{type(self.inner).__name__!r} motion seen through a frame change has no "
-                                 f"{name!r}") from None
-
     @property
     def time_range(self) -> tuple[float, float]:
-        """The inner motion's ``(start, end)`` seconds; AttributeError when it has none."""
-        return self._inner_attribute("time_range")
+        """The inner motion's ``(start, end)`` seconds (a similarity keeps time)."""
+        return self.inner.time_range
 
     @property
     def changing(self) -> tuple[str, ...]:
         """The inner motion's animated attribute names (a similarity keeps them)."""
-        return self._inner_attribute("changing")
+        return self.inner.changing
 
     @property
     def nbytes(self) -> int:
         """Bytes held by the inner motion (the pinned canonical arrays are an asset's, not counted)."""
-        return self._inner_attribute("nbytes")
+        return self.inner.nbytes
 
-    @property
-    def authoritative(self) -> str:
-        """What the inner motion says is authoritative (``"field"`` for a motion field)."""
-        return self._inner_attribute("authoritative")
-
-    @property
-    def sample(self) -> Callable[[float, Splats], Splats]:
-        """``sample(t, canonical) -> Splats``: the splats at ``t`` seconds, from the inner motion's own
-        ``sample`` (a field is evaluated, not interpolated) mapped by :attr:`sim`; AttributeError
-        when the inner motion has no ``sample``."""
-        self._inner_attribute("sample")
-        return self._sample
+    def sample(self, t: float, canonical: Splats) -> Splats:
+        """The splats at ``t`` seconds: the inner motion's own ``sample`` (a field is evaluated, not
+        interpolated) on the canonical splats it sees, mapped by :attr:`sim`."""
+        return self._sample(t, canonical)
 
     def _sample(self, t: float, canonical: Splats) -> Splats:
         inner_canonical = self.inner_canonical(canonical)
@@ -402,16 +388,9 @@ class TransformedMotion:
         """
         return transform_baked(self.inner.to_baked(self.inner_canonical(canonical), times), self.sim)
 
-    def validate(self, n: int) -> list:
-        """The inner motion's own checks, if it has any."""
-        check = getattr(self.inner, "validate", None)
-        return [] if check is None else list(check(n))
-
-    def cache_problems(self, canonical: Splats, atol: float = 1e-4) -> list:
-        """The inner motion's check of its baked cache (see ``FieldMotion.cache_problems``), made on
-        the canonical splats it sees; empty when it has no such check."""
-        check = getattr(self.inner, "cache_problems", None)
-        return [] if check is None else list(check(self.inner_canonical(canonical), atol))
+    def validate(self, n: int) -> list[Problem]:
+        """The inner motion's own checks."""
+        return self.inner.validate(n)
 
 
 def transform_motion(motion: Motion | None, sim: Similarity) -> Motion | None:

@@ -28,6 +28,7 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, Vt
 
 from ...errors import FormatError
+from ...field import FieldView
 from ...json_text import loads as json_loads
 from ...motion import BakedMotion, Motion
 from .layout import (
@@ -46,28 +47,11 @@ from .vtarrays import from_vt, to_vt
 FIELD_ENCODING_VERSION = 1
 
 
-def split_field_motion(motion: Motion | None) -> tuple[Any, np.ndarray | None]:
-    """``(field_motion, matrix)`` when ``motion`` is a motion field, else ``(None, None)``.
-
-    ``matrix`` is the ``[4, 4]`` map from the field's frame to the asset's, or None when the
-    field is in the asset's own frame.
-    """
-    if motion is None:
-        return None, None
-    matrix = None
-    inner = motion
-    sim = getattr(motion, "sim", None)
-    if sim is not None and hasattr(motion, "inner"):
-        inner = motion.inner
-        matrix = np.asarray(sim.matrix(), np.float64)
-    if getattr(inner, "kind", None) == "field" and hasattr(inner, "field"):
-        return inner, matrix
-    return None, None
-
-
-def write_field(prim: Usd.Prim, field_motion: Any, matrix: np.ndarray | None) -> None:
-    """Author the field of ``field_motion`` on ``prim`` (see the module docstring)."""
-    field = field_motion.field
+def write_field(prim: Usd.Prim, view: FieldView) -> None:
+    """Author the field ``view`` finds on ``prim`` (see the module docstring); the transform only
+    when the field is seen through a frame change."""
+    field = view.field
+    matrix = None if view.sim is None else view.matrix()
     prim.AddAppliedSchema(FIELD_SCHEMA)
     uniform = Sdf.VariabilityUniform
     config = json.dumps(field.config.to_json(), sort_keys=True)

@@ -22,11 +22,12 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdVol, Vt
 from ...asset import SplatAsset
 from ...atomic import SaveError, Stage
 from ...errors import FormatError
+from ...field import field_view
 from ...splats import Splats
 from ..usd_options import UsdWriteOptions
 from . import layout as L
 from .fallback import link_fallback, write_fallback
-from .field_schema import split_field_motion, write_field
+from .field_schema import write_field
 from .geometry import ellipsoid_half_extents, extent_f32
 from .usdz import full_disk_code, tf_message, write_usdz
 from .vtarrays import EXTRA_TYPES, SDF_TYPES, to_vt
@@ -201,7 +202,7 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     extent_attr = gs.CreateExtentAttr()
     extent_attr.Set(_extent_value(w.stored(canonical.means), half_ext))
 
-    field_motion, field_matrix = split_field_motion(asset.motion)
+    view = field_view(asset.motion)
     if baked is not None:
         for k, code in enumerate(codes):
             tc = Usd.TimeCode(float(code))
@@ -221,7 +222,7 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
         times_attr = prim.CreateAttribute(L.TIMES_ATTR, Sdf.ValueTypeNames.DoubleArray, True, Sdf.VariabilityUniform)
         times_attr.Set(to_vt("double[]", baked.times))
 
-    kind = "none" if asset.motion is None else ("field" if field_motion is not None else "baked")
+    kind = "none" if asset.motion is None else ("field" if view is not None else "baked")
     info = {
         "version": L.ENCODING_VERSION,
         "writer": _writer_name(),
@@ -234,8 +235,8 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     }
     prim.SetCustomDataByKey(L.NAMESPACE, info)
     _write_extras(prim, canonical.extras)
-    if field_motion is not None:
-        write_field(prim, field_motion, field_matrix)
+    if view is not None:
+        write_field(prim, view)
     if opts.fallback:
         points = write_fallback(st, f"{root_path}/{L.FALLBACK_PRIM}", canonical, baked,
                                 np.zeros(0) if codes is None else codes, asset.metadata.color_space,

@@ -45,7 +45,8 @@ VALID = {
     ("gltf", "writer"): ("valid glTF writer options: animation (morph|flipbook, default flipbook), rotation "
                          "(float|short|byte, default float), scale (float|ushort|ubyte, default float), opacity "
                          "(float|ushort|ubyte, default float), sh_degree (int|none, default none), buffer "
-                         "(external|embedded, default external), color_fallback (bool, default true)"),
+                         "(external|embedded, default external), color_fallback (bool, default true), "
+                         "orientation (gltf|splat-transform, default gltf)"),
     ("gltf", "reader"): "valid glTF reader options: frame (source|frame|none, default none)",
 }
 FILES = {"ply": "o.ply", "ply-sequence": "o_frames", "usd": "o.usda", "gltf": "o.glb"}

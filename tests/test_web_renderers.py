@@ -27,6 +27,12 @@ PNGs of every shot and ``summary.json`` are written under pytest's tmp folder (o
 ``$ANIMUS3D_WEB_SHOTS``); the path is printed. ``docs/compatibility.md`` reports these results.
 Morph-target glTF plays in no splat renderer: that is recorded (a warning if it ever plays), not a
 failure.
+
+Orientation against splat-transform: the same PLY as our static GLB (glTF's placement: the front
+faces +Z, head right from the +Z camera), as our GLB with ``orientation="splat-transform"``, and as
+splat-transform's own GLB (written by its CLI here; head left: seen from behind). The three
+renderers' shots of these, side by side, are ``orientation.png`` in the shots folder; with
+``ANIMUS3D_UPDATE_DOCS_IMAGES=1`` it is also written to ``docs/images/glb_orientation.png``.
 """
 
 from __future__ import annotations
@@ -48,8 +54,11 @@ from animus3d_io.samples import figure_splats
 ROOT = Path(__file__).resolve().parents[1]
 NODE_MODULES = ROOT / "tools" / "node" / "node_modules"
 DRIVER = ROOT / "tools" / "web" / "render_splats.mjs"
+SPLAT_TRANSFORM = NODE_MODULES / "@playcanvas" / "splat-transform" / "bin" / "cli.mjs"
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
-PACKAGES = ["playwright-core", "three", "@sparkjsdev/spark", "@babylonjs/core", "@babylonjs/loaders"]
+PACKAGES = ["playwright-core", "three", "@sparkjsdev/spark", "@babylonjs/core", "@babylonjs/loaders",
+            "@playcanvas/splat-transform"]
+DOCS_IMAGE = ROOT / "docs" / "images" / "glb_orientation.png"
 
 SIZE = 256
 T, FPS = 5, 4.0
@@ -68,7 +77,11 @@ MIN_VISIBLE = 1000
 MOVED_DIFF = 40
 """A pixel changed between two times when a channel differs by more than this."""
 
-RENDERERS = {"three": ["ply", "seq", "flipbook", "morph"], "babylon": ["ply", "seq", "flipbook", "morph"],
+ORIENTATION_OUTPUTS = ["glb", "glb-st-option", "glb-splat-transform"]
+"""Static GLBs of the same PLY: ours (default orientation), ours with orientation="splat-transform",
+and splat-transform's own."""
+RENDERERS = {"three": ["ply", "seq", "flipbook", "morph", *ORIENTATION_OUTPUTS],
+             "babylon": ["ply", "seq", "flipbook", "morph", *ORIENTATION_OUTPUTS],
              "spark": ["ply", "seq", "flipbook", "morph"]}
 """Which outputs each renderer is given (Spark has no glTF reader: its glb jobs record that)."""
 
@@ -78,6 +91,13 @@ EXPECTED_PLY_VIEW = {"three": ("upside down", "head right"), "spark": ("upside d
 three and Spark draw the stored coordinates in their +Y-up world (upside down, the usual look of a
 3DGS PLY); Babylon's PLY loader flips Y into its left-handed world, which maps the PLY's +z
 (forward) to Babylon's forward, so from +Z the upright figure is seen from behind."""
+
+EXPECTED_GLB_VIEW = {"glb": ("upright", "head right"), "glb-st-option": ("upright", "head left"),
+                     "glb-splat-transform": ("upright", "head left")}
+"""What three and Babylon show of the same RDF PLY as a GLB, from the +Z camera. Ours turns it 180°
+about X (its front faces +Z: seen as the capture camera saw it, head right); splat-transform's turns
+it 180° about Z (front −Z: seen from behind, head left), and so does ours with
+orientation="splat-transform"."""
 
 pytestmark = [
     pytest.mark.node,
@@ -109,6 +129,9 @@ FILES = {  # output → (file under the data folder, loader kind, times)
     "seq2": ("seq/frame_0002.ply", "ply", [0.0]),
     "flipbook": ("figure_flipbook.glb", "glb", [0.0, T_MID]),
     "morph": ("figure_morph.glb", "glb", [0.0, T_MID]),
+    "glb": ("figure.glb", "glb", [0.0]),
+    "glb-st-option": ("figure_orientation_splat_transform.glb", "glb", [0.0]),
+    "glb-splat-transform": ("figure_by_splat_transform.glb", "glb", [0.0]),
 }
 
 
@@ -120,6 +143,11 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> dict:
     animus3d_io.save(asset, data / "seq")  # a PLY-sequence folder: frame_0000.ply …
     animus3d_io.save(asset, data / "figure_flipbook.glb")  # the default: flipbook
     animus3d_io.save(asset, data / "figure_morph.glb", animation="morph")
+    ply = animus3d_io.load(data / "figure.ply")  # the PLY splat-transform converts, as our reader sees it
+    animus3d_io.save(ply, data / "figure.glb")
+    animus3d_io.save(ply, data / "figure_orientation_splat_transform.glb", orientation="splat-transform")
+    subprocess.run(["node", str(SPLAT_TRANSFORM), "-q", "-w", str(data / "figure.ply"),
+                    str(data / "figure_by_splat_transform.glb")], check=True, capture_output=True, timeout=120)
     jobs = []
     for renderer, outputs in RENDERERS.items():
         for out in outputs:
@@ -289,3 +317,53 @@ def test_spark_reads_no_gltf(web: dict, output: str) -> None:
         warnings.warn(f"Spark now loads a {output} glb: update docs/compatibility.md", stacklevel=1)
     else:
         assert "Unknown file type" in job["error"], job["error"]
+
+
+@pytest.mark.parametrize("output", ORIENTATION_OUTPUTS)
+@pytest.mark.parametrize("renderer", ["three", "babylon"])
+def test_glb_orientation_ours_vs_splat_transform(web: dict, renderer: str, output: str) -> None:
+    """The same RDF PLY as GLB: ours faces +Z (head right from the +Z camera); splat-transform's, and
+    ours with orientation="splat-transform", face −Z (head left); all upright."""
+    job, (m,) = shots_of(web, f"{renderer}-{output}")
+    check_visible(job, m, web)
+    record(web, f"{renderer}/{output}", visible=True, view=m["view"], png=m["png"], info=job["info"])
+    assert m["view"] == EXPECTED_GLB_VIEW[output], f"{renderer} {output}: {m['view']} ({m['png']})"
+
+
+@pytest.mark.parametrize("renderer", ["three", "babylon"])
+def test_orientation_option_draws_what_splat_transform_draws(web: dict, renderer: str) -> None:
+    """Our orientation="splat-transform" GLB holds splat-transform's numbers: the same picture."""
+    _, (ours,) = shots_of(web, f"{renderer}-glb-st-option")
+    _, (theirs,) = shots_of(web, f"{renderer}-glb-splat-transform")
+    differ = int((np.abs(ours["px"] - theirs["px"]).max(-1) > MOVED_DIFF).sum())
+    record(web, f"{renderer}/glb-st-option-vs-splat-transform", differing_pixels=differ)
+    assert differ <= 20, f"{renderer}: {differ} pixels differ ({ours['png']} vs {theirs['png']})"
+
+
+def test_orientation_figure(web: dict) -> None:
+    """The docs picture: rows three and Babylon; columns our GLB, ours with
+    orientation="splat-transform", splat-transform's (t = 0 shots), each labelled."""
+    image = pytest.importorskip("PIL.Image")
+    draw_mod = pytest.importorskip("PIL.ImageDraw")
+    labels = {"glb": "animus3d (default)", "glb-st-option": 'animus3d orientation=\n"splat-transform"',
+              "glb-splat-transform": "splat-transform 3.10\n(its GLB)"}
+    head, pad = 34, 4
+    sheet = image.new("RGB", (len(labels) * (SIZE + pad) + 64, 2 * (SIZE + pad) + head), (255, 255, 255))
+    draw = draw_mod.Draw(sheet)
+    for col, text in enumerate(labels.values()):
+        draw.multiline_text((64 + col * (SIZE + pad) + 4, 2), text, fill=(0, 0, 0))
+    rows = {"three": "three.js\nr187", "babylon": "Babylon.js\n9.37"}
+    for row, (renderer, text) in enumerate(rows.items()):
+        draw.multiline_text((4, head + row * (SIZE + pad) + SIZE // 2 - 8), text, fill=(0, 0, 0))
+        for col, output in enumerate(labels):
+            job = web["jobs"][f"{renderer}-{output}"]
+            shot = job["shots"][1]
+            px = np.fromfile(web["out"] / shot["rgba"], np.uint8).reshape(shot["height"], shot["width"], 4)
+            sheet.paste(image.fromarray(np.ascontiguousarray(px[..., :3])),
+                        (64 + col * (SIZE + pad), head + row * (SIZE + pad)))
+    out = web["out"] / "orientation.png"
+    sheet.save(out, optimize=True)
+    assert out.stat().st_size < 200_000
+    if os.environ.get("ANIMUS3D_UPDATE_DOCS_IMAGES") == "1":
+        shutil.copyfile(out, DOCS_IMAGE)
+    print(f"\norientation figure: {out}")

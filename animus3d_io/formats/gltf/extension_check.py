@@ -228,7 +228,9 @@ def describe(path: Path) -> dict[str, str]:
         "extensions used": ", ".join(doc.get("extensionsUsed", []) or []) or "none",
     }
     if vendor:
-        lines["source frame"] = f"{vendor.get('sourceFrame', '?')} (stored in glTF's RUB)"
+        st = vendor.get("orientation") == "splat-transform"
+        turned = ", turned 180° about +Y: orientation splat-transform" if st else ""
+        lines["source frame"] = f"{vendor.get('sourceFrame', '?')} (stored in glTF's RUB{turned})"
         lines["animation"] = anim.get("mode", "none") + (
             f", {len(anim['frameTimes'])} frames" if "frameTimes" in anim else "")
         if "motionField" in vendor:

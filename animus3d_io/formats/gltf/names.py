@@ -17,6 +17,10 @@ SORTING_METHODS = ("cameraDistance", "zDepth")
 KNOWN_EXTENSIONS = frozenset({KHR, VENDOR, "KHR_mesh_quantization"})
 AnimationMode = Literal["morph", "flipbook"]
 ANIMATION_MODES: tuple[str, ...] = get_args(AnimationMode)
+SPLAT_TRANSFORM_AXES = "LUF"
+"""What glTF's x, y, z hold when written with ``orientation="splat-transform"``: the asset turned
+180° about +Y from glTF's own placement (x left, y up, z forward, so its front faces −Z). From
+RDF (3DGS) data that is a 180° turn about Z, which is what splat-transform's GLB writer applies."""
 
 FLOAT, BYTE, UBYTE, SHORT, USHORT, UINT = 5126, 5120, 5121, 5122, 5123, 5125
 ALLOWED_COMPONENTS: dict[str, tuple[tuple[int, bool], ...]] = {

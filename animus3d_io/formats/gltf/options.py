@@ -16,6 +16,7 @@ from .names import AnimationMode
 RotationEncoding = Literal["float", "short", "byte"]
 UnitEncoding = Literal["float", "ushort", "ubyte"]
 BufferMode = Literal["external", "embedded"]
+Orientation = Literal["gltf", "splat-transform"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,12 @@ class GltfWriteOptions(FormatOptions):
         sh_degree: keep SH bands up to this degree (0..3); none keeps them all.
         buffer: for .gltf: external (a .bin beside it) or embedded (a data URI).
         color_fallback: write COLOR_0 (linear RGB, alpha = opacity) for plain viewers.
+        orientation: gltf (default) places the asset as glTF defines, up +Y and its front (what
+            the capture camera or a viewer of the asset's frame saw) facing +Z; an RDF PLY is
+            turned 180° about X. splat-transform turns that result a further 180° about +Y, so
+            the front faces -Z: for an RDF (3DGS) asset the numbers are splat-transform's own
+            (its GLB turns PLY data 180° about Z). Recorded in the file; reading with
+            ``frame="source"`` undoes it.
     """
 
     FORMAT: ClassVar[str] = "glTF"
@@ -44,6 +51,7 @@ class GltfWriteOptions(FormatOptions):
     sh_degree: int | None = None
     buffer: BufferMode = "external"
     color_fallback: bool = True
+    orientation: Orientation = "gltf"
 
     def check(self) -> None:
         """``sh_degree`` is 0..3."""

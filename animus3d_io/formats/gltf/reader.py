@@ -19,7 +19,7 @@ import numpy as np
 from ...activations import normalize_quats
 from ...asset import Metadata, SplatAsset
 from ...errors import FormatError
-from ...frame import GLTF, CoordinateFrame
+from ...frame import GLTF, CoordinateFrame, as_frame
 from ...motion import BakedMotion
 from ...quaternions import quat_to_matrix
 from ...splats import Splats
@@ -28,7 +28,7 @@ from ..value_checks import check_metadata, check_values
 from .accessors import AccessorReader
 from .animation import flipbook_keyframes, morph_motion, weights_keyframes
 from .container import read_document
-from .names import KHR, KNOWN_EXTENSIONS, OPACITY, SCALE, VENDOR
+from .names import KHR, KNOWN_EXTENSIONS, OPACITY, SCALE, SPLAT_TRANSFORM_AXES, VENDOR
 from .options import GltfReadOptions
 from .primitive import PrimitiveData, decode_primitive, decode_targets
 
@@ -254,6 +254,11 @@ def _exact_times(anim: dict[str, Any], times: np.ndarray, path: Path) -> np.ndar
         raise FormatError(f"frameTimes has {exact.size} entries but the animation has {times.size} keyframes",
                           path=path, element=f"extensions.{VENDOR}.animation", attribute="frameTimes",
                           value=exact.size)
+    step = np.diff(exact)
+    if step.size and not np.all(step > 0):
+        k = int(np.argmax(~(step > 0))) + 1
+        raise FormatError("frameTimes must be strictly increasing", path=path, element=f"extensions.{VENDOR}.animation",
+                          index=k, attribute="frameTimes", value=float(exact[k]))
     return exact
 
 
@@ -421,5 +426,8 @@ def _read(path: Path, frame: str | CoordinateFrame | None) -> SplatAsset:
     asset = _read_ours(reader, vendor) if isinstance(vendor, dict) else _read_foreign(reader)
     if frame is not None:
         target = vendor.get("sourceFrame", "RUB") if frame == "source" and isinstance(vendor, dict) else frame
+        if frame == "source" and isinstance(vendor, dict) and vendor.get("orientation") == "splat-transform":
+            # written turned 180° about +Y (glTF's axes hold the asset's LUF): undone on the way back
+            asset = asset.replace(metadata=asset.metadata.replace(frame=as_frame(SPLAT_TRANSFORM_AXES)))
         asset = convert_frame(asset, "RUB" if target == "source" else target)
     return asset

@@ -17,13 +17,14 @@ import numpy as np
 
 from ...asset import SplatAsset
 from ...errors import FormatError
-from ...frame import GLTF
+from ...field import field_view
+from ...frame import GLTF, as_frame
 from ...motion import BakedMotion
 from ...splats import Splats
-from ...transforms import TransformedMotion, convert_frame, transform_quats_xyzw
+from ...transforms import convert_frame, transform_quats_xyzw
 from .builder import ARRAY_BUFFER, DocumentBuilder, quantize_signed, quantize_unit
 from .container import LazyBlock, write_glb, write_gltf
-from .names import KHR, OPACITY, ROTATION, SCALE, VENDOR, VENDOR_VERSION, sh_names
+from .names import KHR, OPACITY, ROTATION, SCALE, SPLAT_TRANSFORM_AXES, VENDOR, VENDOR_VERSION, sh_names
 from .options import GltfWriteOptions
 from .sh_stream import ShColorStream
 
@@ -227,14 +228,8 @@ def _write_flipbook(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWri
 
 def _field_parts(asset: SplatAsset) -> tuple[Any, np.ndarray] | None:
     """``(MotionField, 4×4 matrix from the field's frame to the written frame)`` or None."""
-    motion = asset.motion
-    matrix = np.eye(4)
-    if isinstance(motion, TransformedMotion):
-        matrix, motion = motion.sim.matrix(), motion.inner
-    field = getattr(motion, "field", None)
-    if getattr(motion, "kind", None) != "field" or field is None:
-        return None
-    return field, matrix
+    view = field_view(asset.motion)
+    return None if view is None else (view.field, view.matrix())
 
 
 def _vendor(b: DocumentBuilder, asset: SplatAsset, rub: SplatAsset, source_frame: str,
@@ -276,8 +271,9 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
     """Write ``asset`` to ``path`` (``.glb`` or ``.gltf``) through the atomic ``stage``.
 
     Args:
-        asset: the asset, in any frame (it is converted to glTF's ``RUB``; the source frame is
-            recorded in the vendor extension).
+        asset: the asset, in any frame (it is converted to glTF's ``RUB``, or turned a further 180°
+            about +Y with ``orientation="splat-transform"``; the source frame and the orientation
+            are recorded in the vendor extension).
         path: the target file; ``.gltf`` writes ``<stem>.bin`` beside it unless ``buffer=embedded``.
         stage: the :class:`~animus3d_io.atomic.Stage` of this save.
         **options: see :class:`~animus3d_io.formats.gltf.options.GltfWriteOptions`; strings (from
@@ -296,7 +292,8 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
     sh = asset.splats.sh
     if opts.sh_degree is not None and opts.sh_degree < asset.splats.sh_degree:
         sh = sh[:, : (opts.sh_degree + 1) ** 2]
-    matrix = asset.metadata.frame.matrix_to(GLTF)
+    stored = GLTF if opts.orientation == "gltf" else as_frame(SPLAT_TRANSFORM_AXES)  # what glTF's axes hold
+    matrix = asset.metadata.frame.matrix_to(stored)
     sh_rotation = None if np.array_equal(matrix, np.eye(3)) else matrix
     # Convert everything but the SH now; the SH bands are rotated chunk by chunk as they are written
     # (ShColorStream), so no rotated copy of the largest array is held (a zero placeholder band goes
@@ -307,7 +304,8 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
     static = asset.motion is None and sh_rotation is not None
     if static:
         light = light.replace(quats=np.zeros((0, 4), np.float32), scales=np.zeros((0, 3), np.float32))
-    rub = convert_frame(asset.replace(splats=light), GLTF)
+    rub = convert_frame(asset.replace(splats=light), stored)
+    rub = rub.replace(metadata=rub.metadata.replace(frame=GLTF))  # the file's frame is glTF's, whatever it holds
     color_space = rub.metadata.color_space
     baked = rub.baked_motion()
     splats = rub.splats.replace(sh=sh)  # SH still in the source frame: see sh_rotation
@@ -332,6 +330,8 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
         node_index = animation["node"]
     b.doc["scenes"][0]["nodes"] = [node_index]
     vendor = _vendor(b, asset, rub, source_frame, animation, baked, splats)
+    if opts.orientation != "gltf":
+        vendor["orientation"] = opts.orientation
     if animation is None:
         vendor["animation"]["node"] = node_index
     b.doc["extensions"] = {VENDOR: vendor}

@@ -14,7 +14,7 @@ from .validate import ensure_valid
 
 __all__ = ["COLOR_SPACES", "Metadata", "SplatAsset"]
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class SplatAsset:
     """Canonical splats plus an optional motion, plus metadata.
 
@@ -78,3 +78,17 @@ class SplatAsset:
     def validate(self) -> None:
         """Raise :class:`~animus3d_io.errors.ValidationError` listing every problem found."""
         ensure_valid(self)
+
+    def __repr__(self) -> str:
+        """One line: name, N, SH degree, motion kind and frames, fps, coordinate frame."""
+        md = self.metadata
+        parts = [repr(md.name)] if md.name else []
+        parts += [f"N={self.count:,}", f"SH degree {self.splats.sh_degree}"]
+        if self.motion is None:
+            parts.append("static")
+        else:
+            parts.append(f"motion {self.motion!r}")
+        if md.fps is not None:
+            parts.append(f"{md.fps:g} fps")
+        parts.append(f"frame {md.frame.code}")
+        return f"SplatAsset({', '.join(parts)})"

@@ -62,7 +62,7 @@ def _opt(a: np.ndarray | None, dtype: type = np.float32) -> np.ndarray | None:
     return None if a is None else np.ascontiguousarray(np.asarray(a, dtype=dtype))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class BakedMotion:
     """T frames of motion of N canonical splats.
 
@@ -95,6 +95,12 @@ class BakedMotion:
 
     def __len__(self) -> int:
         return self.num_frames
+
+    def __repr__(self) -> str:
+        t0, t1 = self.time_range if self.num_frames else (0.0, 0.0)
+        n = self.offsets.shape[1] if self.offsets.ndim == 3 else "?"
+        return (f"BakedMotion({self.num_frames} frames, {t0:.4g}..{t1:.4g} s, N={n}, "
+                f"animating {', '.join(self.changing)})")
 
     @property
     def time_range(self) -> tuple[float, float]:

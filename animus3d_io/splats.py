@@ -13,7 +13,7 @@ def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(a, dtype=np.float32))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Splats:
     """N Gaussian splats with activated (linear) values, float32 throughout.
 
@@ -56,6 +56,10 @@ class Splats:
         if d is None:
             raise ValueError(f"splats.sh: shape {self.sh.shape}: K must be 1, 4, 9 or 16")
         return d
+
+    def __repr__(self) -> str:
+        extras = f", extras={sorted(self.extras)}" if self.extras else ""
+        return f"Splats(N={self.count:,}, SH degree {self.sh_degree}{extras})"
 
     @property
     def colors(self) -> np.ndarray:

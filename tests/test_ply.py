@@ -4,6 +4,8 @@ metadata comments, extras, endpoints and atomic saves."""
 from __future__ import annotations
 
 import csv
+import hashlib
+import json
 import subprocess
 import tempfile
 import warnings
@@ -86,7 +88,10 @@ def test_mipsplatting_donut_loads_validates_and_round_trips(donut_ply: Path, tmp
     asset = animus3d_io.load(donut_ply)
     assert asset.count == 45_624 and asset.splats.sh_degree == 0
     assert asset.metadata.frame.code == "RDF" and asset.metadata.provenance["format"] == "ply"
-    assert asset.metadata.provenance["source"] == str(donut_ply)
+    # the file's name and a hash of its bytes, never the local path (outputs are shared)
+    assert asset.metadata.provenance["source"] == donut_ply.name
+    assert asset.metadata.provenance["source_sha256"] == hashlib.sha256(donut_ply.read_bytes()).hexdigest()
+    assert str(donut_ply.parent) not in json.dumps(asset.metadata.provenance)
     assert validate(asset) == [] and ply.validate_file(donut_ply) == []
     raw = PlyData.read(str(donut_ply))["vertex"].data
     np.testing.assert_array_equal(asset.splats.means[:, 1], raw["y"])

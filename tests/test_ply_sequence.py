@@ -99,14 +99,23 @@ def test_static_asset_has_no_frames(tmp_path: Path, rng) -> None:
 
 
 class _WiggleField:
-    """A stand-in for a motion field: any Motion that is not baked."""
+    """A stand-in for a motion field: any Motion (the whole protocol) that is not baked."""
 
     kind = "field"
+    time_range = (0.0, 0.5)
+    changing = ("means",)
+    nbytes = 0
 
     def to_baked(self, canonical: Splats, times: np.ndarray | None = None) -> BakedMotion:
         times = np.arange(3) / 10.0 if times is None else np.asarray(times)
         offsets = np.stack([np.full((canonical.count, 3), 0.1 * t, np.float32) for t in times])
         return BakedMotion(times=times, offsets=offsets)
+
+    def sample(self, t: float, canonical: Splats) -> Splats:
+        return canonical.replace(means=canonical.means + np.float32(0.1 * t))
+
+    def validate(self, n: int) -> list:
+        return []
 
 
 def test_non_baked_motion_is_baked_with_a_warning(tmp_path: Path, rng) -> None:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from types import ModuleType
@@ -90,8 +91,8 @@ def registered_commands() -> dict[str, Command | _Unloadable]:
             continue
         found = _as_command(command)
         if found is None:
-            exc = TypeError(f"{entry.value} is a {type(command).__name__}, not an animus3d_io.cli.main.Command")
-            commands[entry.name] = _Unloadable(entry.name, entry, exc)
+            wrong = TypeError(f"{entry.value} is a {type(command).__name__}, not an animus3d_io.cli.main.Command")
+            commands[entry.name] = _Unloadable(entry.name, entry, wrong)
             continue
         commands[entry.name] = found
     return commands
@@ -145,6 +146,18 @@ def build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, str | No
     return parser, chosen
 
 
+def one_line_warnings(command: str) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints ``animus3d COMMAND: warning: MESSAGE`` on one line to
+    stderr (no category, no source file and line: those are for ``--debug``)."""
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: object = None, line: str | None = None) -> None:
+        text = " ".join(str(message).split())
+        print(f"animus3d {command}: warning: {text}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``animus3d`` command; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -157,13 +170,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     module = getattr(args, "_module", None)
     if module is None:  # argparse chose another word than the first command name in argv
         module = _import_command(args.command, registered_commands()[args.command])
-    try:
-        return int(module.run(args) or 0)
-    except (Animus3DError, FileNotFoundError, OSError) as exc:
-        if args.debug:
-            raise
-        print(f"animus3d {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+    with warnings.catch_warnings():  # restores the caller's warning display afterwards
+        if not args.debug:
+            warnings.showwarning = one_line_warnings(args.command)
+        try:
+            return int(module.run(args) or 0)
+        except (Animus3DError, FileNotFoundError, OSError) as exc:
+            if args.debug:
+                raise
+            print(f"animus3d {args.command}: error: {exc}", file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":

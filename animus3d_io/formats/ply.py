@@ -32,6 +32,7 @@ from ..atomic import Stage
 from ..errors import FormatError, Problem
 from ..frame import CoordinateFrame, as_frame
 from ..json_text import loads as json_loads
+from ..provenance import source_record
 from ..splats import Splats
 from ..transforms import convert_frame
 from .ply_header import (
@@ -137,7 +138,7 @@ def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -
     name = json_loads(tags["name"], path=path, what=f"comment '{TAG} name'") if "name" in tags else path.stem
     if not isinstance(name, str):
         raise bad("name", f"must be a JSON string, not {type(name).__name__}")
-    provenance: dict[str, Any] = {"source": str(path), "format": "ply", "encoding": header.encoding}
+    provenance: dict[str, Any] = {**source_record(path), "format": "ply", "encoding": header.encoding}
     foreign = [c for c in header.comments if not c.startswith(TAG + " ")]
     if foreign:
         provenance["comments"] = foreign

@@ -32,6 +32,7 @@ from ..frame import CoordinateFrame, as_frame
 from ..json_text import loads as json_loads
 from ..motion import BakedMotion
 from ..progress import progress
+from ..provenance import source_record
 from ..splats import Splats
 from . import ply
 from .foreign import sog_meta_error
@@ -292,7 +293,7 @@ def _baked(frames: list[Splats], canon: Splats, entries: list[dict[str, Any]]) -
 
 def _metadata(data: dict[str, Any], folder: Path, frame: Any) -> Metadata:
     provenance = dict(data.get("provenance", {}))
-    provenance.update(source=str(folder), format="ply-sequence")
+    provenance.update(**source_record(folder, folder / MANIFEST), format="ply-sequence")
     tr = data.get("time_range")
     md = Metadata(
         name=data.get("name", folder.name), fps=data["fps"], time_range=None if tr is None else tuple(tr),

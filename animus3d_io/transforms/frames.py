@@ -279,7 +279,7 @@ class _Pin:
     outer: _Pose
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class TransformedMotion:
     """A non-baked motion (e.g. a motion field) authored in another frame, seen through ``sim``.
 
@@ -318,6 +318,9 @@ class TransformedMotion:
     def kind(self) -> str:
         """The wrapped motion's kind."""
         return self.inner.kind
+
+    def __repr__(self) -> str:
+        return f"TransformedMotion({self.inner!r}, seen through a frame change)"
 
     @property
     def time_range(self) -> tuple[float, float]:

@@ -17,7 +17,14 @@ ADAPTER_ITERS = 15
 """Stage-1 (static adapter) steps of the demo."""
 
 
-def demo_config(iters: int = DEMO_ITERS, motion: str = "sway", device: str = "cpu") -> RunConfig:
+DEMO_THREADS = 1
+"""torch CPU threads of the demo: one thread ran the demo faster than two on a 2-core machine
+(``bench/demo.py``; the renders are 16² tiles, too small to split)."""
+
+
+def demo_config(
+    iters: int = DEMO_ITERS, motion: str = "sway", device: str = "cpu", threads: int = DEMO_THREADS
+) -> RunConfig:
     """A small, fast configuration (the paper's is 16 frames at 256² for 5k steps on a GPU).
 
     Still the paper's method: MSD with DDIM-inversion noise and the LoRA-style static branch
@@ -43,6 +50,7 @@ def demo_config(iters: int = DEMO_ITERS, motion: str = "sway", device: str = "cp
             preview_every=0,
             seed=0,
             device=device,
+            threads=threads,
         ),
         guidance=GuidanceConfig(
             prompt=DEMO_PROMPT, cfg_scale=1.0, noise="inversion", static_branch="lora", t_max=0.98, t_min=0.2

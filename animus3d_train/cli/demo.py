@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..demo_preset import DEMO_ITERS, demo_config, load_sample
+from ..demo_preset import DEMO_ITERS, DEMO_THREADS, demo_config, load_sample
 from ..media import label_rows, plot_loss_curves, tile_views, write_gif
 from ..priors.reference import REFERENCE_NOTICE
 
@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--preview-size", type=int, default=PREVIEW_SIZE, help=f"pixels per preview view (default {PREVIEW_SIZE})"
     )
     parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--threads", type=int, default=DEMO_THREADS, help=f"torch CPU threads (default {DEMO_THREADS}; 0: torch's own)"
+    )
 
 
 def preview_rows(trainer: object, size: int = PREVIEW_SIZE, views: int = 2) -> np.ndarray:
@@ -80,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     print("  stage-1 static adapter, MSD guidance with DDIM-inversion noise, optimiser and export.")
     print("  It is not text-to-motion: the prompt is ignored.")
     asset = load_sample()
-    config = demo_config(args.iters, args.motion, args.device)
+    config = demo_config(args.iters, args.motion, args.device, getattr(args, "threads", DEMO_THREADS))
     trainer = Trainer(config, asset, out / "run", quiet=getattr(args, "quiet", False))
     tc, gc = config.train, config.guidance
     print(

@@ -6,8 +6,8 @@ and the offending value, so that a user can find the problem without a debugger.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 
@@ -30,7 +30,7 @@ class FormatError(Animus3DError, ValueError):
         self,
         message: str,
         *,
-        path: str | Path | None = None,
+        path: str | os.PathLike[str] | None = None,
         element: str | None = None,
         index: int | None = None,
         attribute: str | None = None,
@@ -94,7 +94,7 @@ class OptionError(FormatError, TypeError):
         option: str,
         value: Any = None,
         has_value: bool = False,
-        path: str | Path | None = None,
+        path: str | os.PathLike[str] | None = None,
     ) -> None:
         super().__init__(message, path=path, value=value if has_value else None, has_value=has_value)
         self.value = value  # also an unknown option's value, which the message shows beside its name
@@ -103,7 +103,7 @@ class OptionError(FormatError, TypeError):
         self.option = option
         self._has_value = has_value
 
-    def located(self, path: str | Path) -> OptionError:
+    def located(self, path: str | os.PathLike[str]) -> OptionError:
         """The same error, naming ``path`` (for checks made before the file was known)."""
         return OptionError(self.reason, format=self.format, role=self.role, option=self.option, value=self.value,
                            has_value=self._has_value, path=path)

@@ -106,7 +106,8 @@ def run_isolated(func: Callable[..., T], args: Sequence[Any] = (), kwargs: Mappi
         if data is None:
             raise ParserCrashed(what, source, exitcode)
         kind, payload, caught = pickle.loads(data)
-        result = _load_result(scratch, *payload) if kind == "ok" else None
+        if kind == "ok":
+            result: T = _load_result(scratch, *payload)
     finally:
         os.unlink(scratch)  # the result's arrays map it: their memory stays valid
     for message, category in caught:
@@ -233,10 +234,11 @@ def _load_result(scratch: str, header: bytes, spans: list[tuple[int, int]]) -> A
     return pickle.loads(header, buffers=[mapped[offset:offset + size] for offset, size in spans])
 
 
-def _portable(exc: BaseException) -> tuple[type, tuple, dict, str]:
+def _portable(exc: BaseException) -> tuple[type[BaseException], tuple[Any, ...], dict[str, Any], str]:
     """``(type, args, attributes, traceback text)`` of an exception, or a FormatError's when those do not pickle."""
     text = "".join(traceback.format_exception(exc))
-    state = (type(exc), exc.args, dict(getattr(exc, "__dict__", {})))
+    state: tuple[type[BaseException], tuple[Any, ...], dict[str, Any]] = (
+        type(exc), exc.args, dict(getattr(exc, "__dict__", {})))
     try:
         pickle.dumps(state)
     except (pickle.PicklingError, TypeError, AttributeError):
@@ -244,7 +246,7 @@ def _portable(exc: BaseException) -> tuple[type, tuple, dict, str]:
     return (*state, text)
 
 
-def _rebuild(cls: type, args: tuple, state: dict, text: str) -> BaseException:
+def _rebuild(cls: type[BaseException], args: tuple[Any, ...], state: dict[str, Any], text: str) -> BaseException:
     """The exception again: its class called with its args when that works, else built without ``__init__``."""
     try:
         exc = cls(*args)

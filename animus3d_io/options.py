@@ -58,7 +58,7 @@ import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, TypeVar, Union
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar, Union
 
 from .errors import OptionError
 from .frame import CoordinateFrame
@@ -132,6 +132,8 @@ class FormatOptions:
 
     FORMAT: ClassVar[str] = "?"
     ROLE: ClassVar[str] = "writer"
+    if TYPE_CHECKING:  # every subclass is a dataclass: what dataclasses.fields() asks of its argument
+        __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
         hints = _hints(type(self))
@@ -309,7 +311,7 @@ def _parse_tuple(args: tuple[Any, ...], value: Any) -> tuple[Any, ...]:
     elif isinstance(value, (list, tuple)):
         items = list(value)
     else:
-        raise _Bad(f"expected {_noun(tuple[args])}", _got(value))
+        raise _Bad(f"expected {_noun(types.GenericAlias(tuple, args))}", _got(value))
     variadic = len(args) == 2 and args[1] is Ellipsis
     kinds = [args[0]] * len(items) if variadic else list(args)
     if len(kinds) != len(items):
@@ -399,9 +401,14 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
-@functools.cache
 def _hints(cls: type) -> dict[str, Any]:
     """The resolved type hints of an options class (annotations are strings under ``from __future__``)."""
+    # a plain ``type`` here: mypy does not see ``type[X]`` as Hashable (python/mypy#11470)
+    return _cached_hints(cls)
+
+
+@functools.cache
+def _cached_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 

@@ -119,6 +119,10 @@ FORMATS: tuple[FormatEntry, ...] = (
                 "animus3d_io.formats.gltf", magic=(b"glTF", b"{"), requires=(), extra="gltf",
                 read_options="animus3d_io.formats.gltf.options:GltfReadOptions",
                 write_options="animus3d_io.formats.gltf.options:GltfWriteOptions"),
+    FormatEntry("fourdgs", "fourdgs .4dgs container (keyframe-delta; static gaussian-birth)", (".4dgs",),
+                "animus3d_io.formats.fourdgs_format", magic=(b"\x894DGS",), requires=("fourdgs",), extra="fourdgs",
+                read_options="animus3d_io.formats.fourdgs_options:FourdgsReadOptions",
+                write_options="animus3d_io.formats.fourdgs_options:FourdgsWriteOptions"),
 )
 
 
@@ -179,12 +183,12 @@ def detect_for_reading(path: Path) -> FormatEntry:
         hits = narrowed or suffix_hit or hits
     if hits:
         return hits[0]
-    entry = _by_suffix(path)
-    if entry is not None:
-        return entry
+    by_suffix = _by_suffix(path)
+    if by_suffix is not None:
+        return by_suffix
     raise UnknownFormatError(
-        f"{path}: unrecognised format (first bytes {head[:8]!r}, suffix {path.suffix!r}); "
-        f"known formats: {_describe_known()}"
+        f"{path}: unrecognised format (its first bytes match no format's magic, and no format reads the suffix "
+        f"{path.suffix!r}); known formats: {_describe_known()}"
     )
 
 
@@ -196,6 +200,6 @@ def detect_for_writing(path: Path) -> FormatEntry:
     if entry is None:
         raise UnknownFormatError(
             f"{path}: cannot tell the format from the suffix {path.suffix!r}; pass format=… "
-            f"or use one of: {_describe_known()}"
+            f"(--format on the command line) or use one of: {_describe_known()}"
         )
     return entry

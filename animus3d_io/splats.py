@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,7 @@ class Splats:
         arrays = [self.means, self.quats, self.scales, self.opacities, self.sh, *self.extras.values()]
         return int(sum(a.nbytes for a in arrays))
 
-    def replace(self, **changes: object) -> Splats:
+    def replace(self, **changes: Any) -> Splats:
         """A copy with some fields replaced (``dataclasses.replace``)."""
         return replace(self, **changes)
 

@@ -24,7 +24,7 @@ def _first(mask: np.ndarray, values: np.ndarray, attribute: str, message: str) -
     if mask.size == 0:
         return []
     if mask.ndim > 1:
-        mask = mask.reshape(mask.shape[0], -1).any(axis=1)
+        mask = np.asarray(mask.reshape(mask.shape[0], -1).any(axis=1))
     if not mask.any():
         return []
     index = int(np.argmax(mask))
@@ -102,7 +102,7 @@ def _motion_checks(m: BakedMotion, n: int) -> list[Problem]:
     for name in ("offsets", "quats", "scales", "opacities"):
         arr = getattr(m, name)
         if arr is not None:
-            flat = arr.reshape(t * n, -1) if arr.ndim == 3 else arr.reshape(t * n)
+            flat = arr.reshape(t * n, arr.shape[-1]) if arr.ndim == 3 else arr.reshape(t * n)
             for p in _finite(f"motion.{name}", flat):
                 out.append(Problem(p.attribute, divmod(p.index, n), p.value, p.message, p.count))
     if m.quats is not None:

@@ -6,15 +6,25 @@ Import from any test file (``tests`` is a package)::
 
 Everything here is generic (no format knowledge). Values are float32 and valid for
 :func:`animus3d_io.validate`: unit quaternions, σ ≥ 0, α in [0, 1] (endpoints included).
+
+This is the one home of the numpy builders (:func:`random_splats`, :func:`random_baked_motion`,
+:func:`random_asset`): a test that needs a particular property (a box for the means, a σ range,
+SH degree, an extra, a frame, irregular times, a provenance) passes it as a keyword. There is no
+dtype option: :class:`~animus3d_io.Splats` and :class:`~animus3d_io.BakedMotion` store float32
+(times float64) whatever they are given.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from numpy.typing import ArrayLike
 
 from animus3d_io import BakedMotion, CoordinateFrame, Metadata, SplatAsset, Splats
 
@@ -32,50 +42,174 @@ def unit_quats(raw: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- numpy builders
-def random_splats(rng: np.random.Generator, n: int = 16, sh_degree: int = 1, extras: bool = False) -> Splats:
-    """N random valid splats of SH degree ``sh_degree``; with ``extras``, a uint8 ``red`` and a
-    float32 ``filter_3D`` extra (as Mip-Splatting writes)."""
+DEFAULT_SCALES = (math.exp(-6.0), math.e)
+"""Default σ range of the builders: log σ uniform in [−6, 1]."""
+
+ANIMATED = ("quats", "scales", "opacities")
+"""Every optional per-frame attribute of a BakedMotion."""
+
+PROVENANCE = {"tool": "test", "seed": 7, "nested": {"a": [1, 2.5, None]}}
+"""A JSON provenance with nesting, an int, a float and a null: pass ``provenance=PROVENANCE``
+where a writer must carry metadata through (USD custom data, glTF extension)."""
+
+EXTRA_KINDS = ("red", "filter_3D", "tag")
+"""Extras :func:`random_splats` can add: ``red`` ``[N]`` uint8 (random), ``filter_3D`` ``[N]``
+float32 in [0, 0.1) (as Mip-Splatting writes), ``tag`` ``[N]`` int64 ``0..N-1`` (no draw)."""
+
+
+def _extra_kinds(extras: bool | Iterable[str]) -> tuple[str, ...]:
+    if extras is True:
+        return ("red", "filter_3D")
+    if extras is False:
+        return ()
+    kinds = tuple(extras)
+    unknown = [k for k in kinds if k not in EXTRA_KINDS]
+    if unknown:
+        raise ValueError(f"extras {unknown}: must be among {list(EXTRA_KINDS)}")
+    return kinds
+
+
+def _log_uniform(rng: np.random.Generator, scale_range: tuple[float, float], size: tuple[int, ...]) -> np.ndarray:
+    lo, hi = scale_range
+    return np.exp(rng.uniform(math.log(lo), math.log(hi), size=size))
+
+
+def random_splats(
+    rng: np.random.Generator | int,
+    n: int = 16,
+    sh_degree: int = 1,
+    extras: bool | Iterable[str] = False,
+    *,
+    means_box: tuple[ArrayLike, ArrayLike] | None = None,
+    scale_range: tuple[float, float] = DEFAULT_SCALES,
+    opacity_range: tuple[float, float] = (0.0, 1.0),
+    sh_scale: float = 0.5,
+) -> Splats:
+    """N random valid splats (float32, as :class:`Splats` stores them).
+
+    Args:
+        rng: a generator, or an int seed for a fresh one.
+        n: N.
+        sh_degree: d; ``sh`` is ``[N, (d+1)², 3]``, normal with std ``sh_scale``.
+        extras: False (none), True (``red`` and ``filter_3D``) or names from :data:`EXTRA_KINDS`;
+            each extra is ``[N]``.
+        means_box: ``(lo, hi)`` corners, each 3 numbers: ``means`` ``[N, 3]`` uniform in that box;
+            None: standard normal.
+        scale_range: ``(lo, hi)``, 0 < lo ≤ hi: ``scales`` ``[N, 3]`` log-uniform in [lo, hi].
+        opacity_range: ``opacities`` ``[N]`` uniform in it.
+        sh_scale: std of the SH coefficients.
+
+    ``quats`` ``[N, 4]`` are unit (w, x, y, z), uniformly random rotations.
+    """
+    rng = np.random.default_rng(rng)
     k = (sh_degree + 1) ** 2
-    ex = {}
-    if extras:
-        ex = {"red": rng.integers(0, 256, n).astype(np.uint8), "filter_3D": rng.uniform(0, 0.1, n).astype(F32)}
+    ex: dict[str, np.ndarray] = {}
+    for kind in _extra_kinds(extras):
+        if kind == "red":
+            ex[kind] = rng.integers(0, 256, n).astype(np.uint8)
+        elif kind == "filter_3D":
+            ex[kind] = rng.uniform(0, 0.1, n).astype(F32)
+        else:
+            ex[kind] = np.arange(n, dtype=np.int64)
+    means = rng.normal(size=(n, 3)) if means_box is None else rng.uniform(means_box[0], means_box[1], (n, 3))
     return Splats(
-        means=rng.normal(size=(n, 3)).astype(F32),
+        means=means.astype(F32),
         quats=unit_quats(rng.normal(size=(n, 4))),
-        scales=np.exp(rng.uniform(-6, 1, size=(n, 3))).astype(F32),
-        opacities=rng.uniform(0, 1, n).astype(F32),
-        sh=(rng.normal(size=(n, k, 3)) * 0.5).astype(F32),
+        scales=_log_uniform(rng, scale_range, (n, 3)).astype(F32),
+        opacities=rng.uniform(*opacity_range, n).astype(F32),
+        sh=(rng.normal(size=(n, k, 3)) * sh_scale).astype(F32),
         extras=ex,
     )
 
 
 def random_baked_motion(
-    rng: np.random.Generator,
+    rng: np.random.Generator | int,
     canonical: Splats,
     frames: int = 3,
-    fps: float = 24.0,
-    animate: tuple[str, ...] = ("quats", "scales", "opacities"),
+    fps: float | None = 24.0,
+    animate: Iterable[str] = ANIMATED,
+    *,
+    times: ArrayLike | None = None,
+    offset_scale: float = 0.05,
+    scale_range: tuple[float, float] = DEFAULT_SCALES,
+    opacity_range: tuple[float, float] = (0.0, 1.0),
 ) -> BakedMotion:
-    """A T-frame BakedMotion of ``canonical`` at ``fps``; ``animate`` picks which optional
-    per-frame attributes are present (offsets always are)."""
+    """A T-frame BakedMotion of ``canonical`` (N splats).
+
+    Args:
+        rng: a generator, or an int seed for a fresh one.
+        frames: T (taken from ``times`` when those are given; 0 or ``len(times)``).
+        fps: ``times`` ``[T]`` = ``arange(T) / fps`` seconds, unless ``times`` is given.
+        animate: which of ``quats`` ``[T, N, 4]`` (unit), ``scales`` ``[T, N, 3]`` (log-uniform in
+            ``scale_range``) and ``opacities`` ``[T, N]`` (uniform in ``opacity_range``) are present.
+        times: ``[T]`` seconds, strictly increasing (float64 kept exactly).
+        offset_scale: std of the normal ``offsets`` ``[T, N, 3]`` (always present).
+    """
+    rng = np.random.default_rng(rng)
+    if times is not None:
+        times = np.asarray(times, np.float64)
+        if frames not in (0, len(times)):
+            raise ValueError(f"frames={frames} but {len(times)} times")
+        frames = len(times)
+    elif fps is None:
+        raise ValueError("random_baked_motion needs fps or times")
+    else:
+        times = np.arange(frames) / fps
+    animate = tuple(animate)
     n = canonical.count
     return BakedMotion(
-        times=np.arange(frames) / fps,
-        offsets=(rng.normal(size=(frames, n, 3)) * 0.05).astype(F32),
+        times=times,
+        offsets=(rng.normal(size=(frames, n, 3)) * offset_scale).astype(F32),
         quats=unit_quats(rng.normal(size=(frames, n, 4))) if "quats" in animate else None,
-        scales=np.exp(rng.uniform(-6, 1, size=(frames, n, 3))).astype(F32) if "scales" in animate else None,
-        opacities=rng.uniform(0, 1, (frames, n)).astype(F32) if "opacities" in animate else None,
+        scales=_log_uniform(rng, scale_range, (frames, n, 3)).astype(F32) if "scales" in animate else None,
+        opacities=rng.uniform(*opacity_range, (frames, n)).astype(F32) if "opacities" in animate else None,
     )
 
 
 def random_asset(
-    seed: int = 0, n: int = 16, sh_degree: int = 1, frames: int = 0, extras: bool = False, name: str = "random"
+    seed: int = 0,
+    n: int = 16,
+    sh_degree: int = 1,
+    frames: int = 0,
+    extras: bool | Iterable[str] = False,
+    name: str = "random",
+    *,
+    frame: str = "RDF",
+    fps: float | None = 24.0,
+    times: ArrayLike | None = None,
+    animate: Iterable[str] = ANIMATED,
+    means_box: tuple[ArrayLike, ArrayLike] | None = None,
+    scale_range: tuple[float, float] = DEFAULT_SCALES,
+    opacity_range: tuple[float, float] = (0.0, 1.0),
+    sh_scale: float = 0.5,
+    offset_scale: float = 0.05,
+    provenance: dict[str, Any] | None = None,
 ) -> SplatAsset:
-    """A deterministic random asset; ``frames > 0`` adds a BakedMotion at 24 fps."""
+    """A deterministic random asset of N splats in coordinate frame ``frame``.
+
+    The splats are :func:`random_splats` (``n``, ``sh_degree``, ``extras``, ``means_box``,
+    ``scale_range``, ``opacity_range``, ``sh_scale``). ``frames > 0`` (or ``times``) adds a
+    :func:`random_baked_motion` of T frames at ``fps`` (or at ``times``, then ``fps`` may be None),
+    animating ``animate``, with the same σ and α ranges and ``offset_scale``. Metadata: ``name``,
+    ``frame``, ``provenance``, and ``fps`` only when there is a motion.
+    """
     rng = np.random.default_rng(seed)
-    s = random_splats(rng, n, sh_degree, extras)
-    motion = random_baked_motion(rng, s, frames) if frames else None
-    return SplatAsset(s, motion, Metadata(name=name, fps=24.0 if frames else None))
+    s = random_splats(rng, n, sh_degree, extras, means_box=means_box, scale_range=scale_range,
+                      opacity_range=opacity_range, sh_scale=sh_scale)
+    motion = None
+    if frames or times is not None:
+        motion = random_baked_motion(rng, s, frames, fps, animate, times=times, offset_scale=offset_scale,
+                                     scale_range=scale_range, opacity_range=opacity_range)
+    md = Metadata(name=name, fps=fps if motion is not None else None, frame=frame, provenance=dict(provenance or {}))
+    return SplatAsset(s, motion, md)
+
+
+def offsets_tolerance(asset: SplatAsset) -> float:
+    """Float32 rounding of means + offsets: a few ulps of the largest position (for files that
+    store absolute positions per frame)."""
+    baked = asset.baked_motion()
+    big = float(np.abs(asset.splats.means).max() + np.abs(baked.offsets).max())
+    return 4 * float(np.finfo(np.float32).eps) * max(big, 1.0)
 
 
 # ------------------------------------------------------------------------- hypothesis strategies

@@ -95,3 +95,14 @@ def test_float32_normalised_quaternions_pass_the_tolerance():
     q = (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float16).astype(np.float32)
     s = _splats(10000).replace(quats=q)
     assert validate(s) == []
+
+
+def test_an_animated_asset_of_zero_splats_is_valid_and_a_bad_time_still_found() -> None:
+    """Zero splats over two frames: nothing to check per splat (this used to crash in a reshape)."""
+    empty = np.zeros((2, 0, 3), np.float32)
+    motion = BakedMotion(times=[0.0, 0.5], offsets=empty, quats=np.zeros((2, 0, 4)), scales=empty,
+                         opacities=np.zeros((2, 0)))
+    assert validate(SplatAsset(Splats.empty(0), motion)) == []
+    backwards = BakedMotion(times=[0.5, 0.0], offsets=empty)
+    problems = validate(SplatAsset(Splats.empty(0), backwards))
+    assert [(p.attribute, p.message) for p in problems] == [("motion.times", "times must be strictly increasing")]

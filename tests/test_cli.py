@@ -187,10 +187,10 @@ def test_validate_lists_infinite_opacity_logits_as_a_warning(tmp_path, capsys):
 
     path = tmp_path / "g.ply"
     hand_written(path)
-    with pytest.warns(UserWarning, match="infinite opacity logits"):
-        assert main(["--quiet", "validate", str(path)]) == 0
-    out = capsys.readouterr().out
+    assert main(["--quiet", "validate", str(path)]) == 0  # the reader's warning: one line of ours on stderr
+    captured = capsys.readouterr()
+    out = captured.out
+    assert f"animus3d validate: warning: {path}: element 'vertex': row 1:" in captured.err
     assert f"{path}: warning: vertex.opacity[1]: value inf: infinite opacity logits: +inf in 3 rows" in out
     assert f"{path}: valid (0 error(s), 1 warning(s))" in out
-    with pytest.warns(UserWarning, match="infinite opacity logits"):
-        assert main(["--quiet", "validate", "--warnings-as-errors", str(path)]) == 1
+    assert main(["--quiet", "validate", "--warnings-as-errors", str(path)]) == 1

@@ -7,38 +7,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from animus3d_io import BakedMotion, CoordinateFrame, Metadata, SplatAsset, Splats
+from animus3d_io import BakedMotion, CoordinateFrame, SplatAsset, Splats
 from animus3d_io.quaternions import quat_to_matrix
 from animus3d_io.transforms import TransformedMotion, convert_frame, rotate_sh, sh_basis, transform_asset
-from tests.strategies import all_frame_codes
+from tests.strategies import all_frame_codes, random_asset
 
 ALL_FRAMES = all_frame_codes()
 
 
-def random_asset(seed: int, n: int = 7, degree: int = 3, frames: int = 3, frame: str = "RDF") -> SplatAsset:
-    rng = np.random.default_rng(seed)
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    splats = Splats(
-        means=rng.normal(size=(n, 3)),
-        quats=q,
-        scales=rng.uniform(0.01, 1.0, size=(n, 3)),
-        opacities=rng.uniform(0, 1, size=n),
-        sh=rng.normal(size=(n, (degree + 1) ** 2, 3)),
-        extras={"tag": np.arange(n)},
-    )
-    motion = None
-    if frames:
-        fq = rng.normal(size=(frames, n, 4))
-        fq /= np.linalg.norm(fq, axis=-1, keepdims=True)
-        motion = BakedMotion(
-            times=np.arange(frames) / 24.0,
-            offsets=rng.normal(size=(frames, n, 3)) * 0.1,
-            quats=fq,
-            scales=rng.uniform(0.01, 1.0, size=(frames, n, 3)),
-            opacities=rng.uniform(0, 1, size=(frames, n)),
-        )
-    return SplatAsset(splats, motion, Metadata(name="r", fps=24.0 if frames else None, frame=CoordinateFrame(frame)))
+TAGGED = {"n": 7, "sh_degree": 3, "extras": ("tag",), "scale_range": (0.01, 1.0), "sh_scale": 1.0,
+          "offset_scale": 0.1}
+"""The assets here: SH degree 3 (every band rotates), σ in [0.01, 1] and an integer ``tag`` extra
+that a frame change must leave untouched."""
 
 
 def covariances(quats: np.ndarray, scales: np.ndarray) -> np.ndarray:
@@ -63,7 +43,7 @@ def assert_same_asset(a: SplatAsset, b: SplatAsset, atol: float = 2e-6) -> None:
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31), src=st.sampled_from(ALL_FRAMES), dst=st.sampled_from(ALL_FRAMES))
 def test_everything_follows_the_frame_change(seed: int, src: str, dst: str) -> None:
-    asset = random_asset(seed, frame=src)
+    asset = random_asset(seed, frames=3, frame=src, **TAGGED)
     out = convert_frame(asset, dst)
     m = CoordinateFrame(src).matrix_to(dst)
     assert out.metadata.frame.code == dst
@@ -101,13 +81,13 @@ def test_everything_follows_the_frame_change(seed: int, src: str, dst: str) -> N
     c=st.sampled_from(ALL_FRAMES),
 )
 def test_composition_and_inverse_are_identity(seed: int, a: str, b: str, c: str) -> None:
-    asset = random_asset(seed, frame=a)
+    asset = random_asset(seed, frames=3, frame=a, **TAGGED)
     assert_same_asset(convert_frame(convert_frame(asset, b), a), asset)
     assert_same_asset(convert_frame(convert_frame(asset, b), c), convert_frame(asset, c))
 
 
 def test_same_frame_is_a_copy_and_input_is_untouched() -> None:
-    asset = random_asset(0)
+    asset = random_asset(0, frames=3, **TAGGED)
     means = asset.splats.means.copy()
     same = convert_frame(asset, "RDF")
     assert same is not asset and same.splats is asset.splats
@@ -120,7 +100,7 @@ def test_same_frame_is_a_copy_and_input_is_untouched() -> None:
 
 def test_mirror_quaternion_is_minus_m_times_r() -> None:
     """Under a mirror M the stored rotation is (−M)·R: a proper rotation with the same covariance."""
-    asset = random_asset(5, frames=0, frame="RUB")
+    asset = random_asset(5, frame="RUB", **TAGGED)
     out = convert_frame(asset, "RUF")  # flip z: det −1
     m = np.diag([1.0, 1.0, -1.0])
     r_after = quat_to_matrix(out.splats.quats)
@@ -130,7 +110,7 @@ def test_mirror_quaternion_is_minus_m_times_r() -> None:
 
 
 def test_transform_asset_similarity() -> None:
-    asset = random_asset(2)
+    asset = random_asset(2, frames=3, **TAGGED)
     rng = np.random.default_rng(2)
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     mat = np.eye(4)
@@ -163,7 +143,7 @@ def test_transform_asset_similarity() -> None:
 )
 def test_transform_asset_refuses_non_similarities(matrix: np.ndarray, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        transform_asset(random_asset(0, frames=0), matrix)
+        transform_asset(random_asset(0, **TAGGED), matrix)
 
 
 class _FakeField:
@@ -181,7 +161,7 @@ class _FakeField:
 
 
 def test_non_baked_motion_is_wrapped_not_baked() -> None:
-    asset = random_asset(3, frames=0).replace(motion=_FakeField())
+    asset = random_asset(3, **TAGGED).replace(motion=_FakeField())
     out = convert_frame(asset, "RUB")
     assert isinstance(out.motion, TransformedMotion) and out.motion.kind == "field"
     baked_out = out.motion.to_baked(out.splats)

@@ -18,14 +18,16 @@ from animus3d_io import BakedMotion, FormatError, Metadata, SplatAsset
 from animus3d_io.formats import gltf
 from animus3d_io.formats.gltf.container import read_document
 from animus3d_io.transforms import convert_frame
-from tests.test_frames import random_asset
+from tests.strategies import random_asset
 
 CONTAINERS = [("glb", {}), ("gltf", {}), ("gltf", {"buffer": "embedded"})]
 
 
 def make_asset(seed: int, n: int = 9, degree: int = 3, frames: int = 3, changing: tuple = ("q", "s", "o"),
                frame: str = "RDF") -> SplatAsset:
-    a = random_asset(seed, n=n, degree=degree, frames=frames, frame=frame)
+    # σ in [0.01, 1] (the quantized scale encodings need σ ≤ 1), an int64 extra to carry through
+    a = random_asset(seed, n=n, sh_degree=degree, frames=frames, frame=frame, extras=("tag",),
+                     scale_range=(0.01, 1.0), sh_scale=1.0, offset_scale=0.1)
     if a.motion is None:
         return a
     m = a.motion

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import animus3d_io
 from animus3d_io import FormatError
 from animus3d_io.formats import gltf
-from tests.test_frames import random_asset
+from tests.strategies import random_asset
 
 ROT = "KHR_gaussian_splatting:ROTATION"
 SCALE = "KHR_gaussian_splatting:SCALE"
@@ -28,7 +28,8 @@ SH11 = "KHR_gaussian_splatting:SH_DEGREE_1_COEF_1"
 def good(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, bytes]:
     """(JSON, BIN) of a small valid GLB with SH degree 1 and 2 morph frames."""
     path = tmp_path_factory.mktemp("good") / "good.glb"
-    animus3d_io.save(random_asset(0, n=6, degree=1, frames=2), path, animation="morph")
+    asset = random_asset(0, n=6, sh_degree=1, frames=2, extras=("tag",), scale_range=(0.01, 1.0))
+    animus3d_io.save(asset, path, animation="morph")
     data = path.read_bytes()
     jlen = struct.unpack_from("<I", data, 12)[0]
     doc = json.loads(data[20 : 20 + jlen])

@@ -13,7 +13,7 @@ import pytest
 import animus3d_io
 from animus3d_io.activations import exp_scale, normalize_quats, sigmoid
 from animus3d_io.transforms import rotate_sh, transform_quats
-from tests.test_frames import random_asset
+from tests.strategies import random_asset
 
 ROOT = Path(__file__).resolve().parents[1]
 NODE_DIR = ROOT / "tools" / "node"
@@ -47,7 +47,8 @@ def errors(report: dict) -> list[dict]:
     ids=["static", "morph", "flipbook", "gltf-bin", "gltf-embedded", "quant-a", "quant-b-flipbook", "sh0"],
 )
 def test_khronos_validator_accepts_our_files(tmp_path: Path, suffix: str, opts: dict, frames: int) -> None:
-    asset = random_asset(1, n=30, degree=3, frames=frames)
+    # σ in [0.01, 1]: the quantized scale encodings need σ ≤ 1
+    asset = random_asset(1, n=30, sh_degree=3, frames=frames, extras=("tag",), scale_range=(0.01, 1.0))
     asset = asset.replace(splats=asset.splats.replace(scales=asset.splats.scales * 0.9))
     path = tmp_path / f"v.{suffix}"
     animus3d_io.save(asset, path, **opts)

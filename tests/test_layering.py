@@ -30,17 +30,8 @@ PACKAGES = ("animus3d_io", "animus3d_train")
 # Rule 1: top-level modules animus3d_io never imports.
 IO_FORBIDDEN = ("torch", "torchvision", "diffusers", "transformers", "peft", "gsplat", "animus3d_train")
 
-# Rule 2's exceptions: (importing module, imported module) -> why. Both import the root inside a function (so no
-# cycle at import time), and both have a one-line fix in files other engineers own; delete the entry with the fix.
-FORMATS_ROOT_ALLOWED: dict[tuple[str, str], str] = {
-    ("animus3d_io.formats.ply_sequence", "animus3d_io"): (
-        "_schema() finds the manifest schema as Path(animus3d_io.__file__).parent / 'schemas'; "
-        "fix: animus3d_io.resources.schema_text(SCHEMA_NAME)"
-    ),
-    ("animus3d_io.formats.usd.writer", "animus3d_io"): (
-        "_writer_name() reads the root's __version__; fix: from ..._version import __version__"
-    ),
-}
+# Rule 2's exceptions: (importing module, imported module) -> why. Empty: no format imports the package root.
+FORMATS_ROOT_ALLOWED: dict[tuple[str, str], str] = {}
 
 # Rule 3: what animus3d_train must not import: the formats, and the table that names them.
 TRAIN_FORBIDDEN = ("animus3d_io.formats", "animus3d_io.registry")

@@ -7,9 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from animus3d_io import BakedMotion, Splats
+from animus3d_io import BakedMotion, Motion, Splats
+from animus3d_io.field import FieldMotion, GridConfig, MLPConfig, MotionField, MotionFieldConfig
 from animus3d_io.motion import frame_times
 from animus3d_io.quaternions import matrix_to_quat, quat_multiply, quat_to_matrix, slerp
+from animus3d_io.transforms import Similarity, TransformedMotion
 
 
 def _axis_angle(axis, angle):
@@ -87,3 +89,24 @@ def test_frame_times_include_the_end():
     assert len(frame_times((0.0, 0.99), 10)) == 10
     with pytest.raises(ValueError, match="fps 0"):
         BakedMotion(times=[0, 1], offsets=np.zeros((2, 1, 3))).resample(0, Splats.empty(1))
+
+
+def _kinds(baked: BakedMotion, field: FieldMotion, wrapped: TransformedMotion) -> list[Motion]:
+    """Every kind of motion as a :class:`Motion`: ``python -m mypy tests/test_motion.py`` rejects this
+    if one of them no longer conforms to the protocol."""
+    return [baked, field, wrapped]
+
+
+def test_every_kind_of_motion_is_a_motion():
+    c = _canon()
+    baked = BakedMotion(times=[0.0, 1.0], offsets=np.zeros((2, c.count, 3)))
+    config = MotionFieldConfig(
+        bounds_min=(-1.0, -1.0, -1.0), bounds_max=(1.0, 1.0, 1.0), time_range=(0.0, 1.0),
+        grid=GridConfig(resolution=(2, 2, 2, 2), multires=(1,), features=2),
+        mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1), heads=("dpos",),
+    )
+    field = FieldMotion(MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()}))
+    wrapped = TransformedMotion(field, Similarity(rotation=np.diag([1.0, -1.0, -1.0])))
+    for motion in _kinds(baked, field, wrapped):
+        assert isinstance(motion, Motion)
+    assert [m.kind for m in _kinds(baked, field, wrapped)] == ["baked", "field", "field"]

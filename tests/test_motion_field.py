@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from animus3d_io import Metadata, SplatAsset, Splats, validate
+from animus3d_io import Metadata, SplatAsset, validate
 from animus3d_io.errors import FormatError
 from animus3d_io.field import (
     PLANES,
@@ -24,6 +24,7 @@ from animus3d_io.field import (
     evaluate_many,
     rebake,
 )
+from tests.strategies import random_splats
 
 ALL_HEADS = ("dpos", "drot", "dscale", "dopacity")
 
@@ -53,16 +54,11 @@ def random_field(config: MotionFieldConfig, seed: int = 0, scale: float = 0.5) -
     return MotionField(config, arrays)
 
 
-def random_splats(n: int, seed: int = 0, lo=(-1.0, -0.5, -2.0), hi=(1.0, 1.5, 0.0)) -> Splats:
-    rng = np.random.default_rng(seed)
-    q = rng.standard_normal((n, 4))
-    return Splats(
-        means=rng.uniform(lo, hi, (n, 3)),
-        quats=q / np.linalg.norm(q, axis=1, keepdims=True),
-        scales=rng.uniform(0.01, 0.1, (n, 3)),
-        opacities=rng.uniform(0.05, 0.95, n),
-        sh=rng.standard_normal((n, 1, 3)) * 0.3,
-    )
+_TINY = tiny_config()
+IN_TINY_BOUNDS = {"sh_degree": 0, "means_box": (_TINY.bounds_min, _TINY.bounds_max), "scale_range": (0.01, 0.1),
+                  "opacity_range": (0.05, 0.95), "sh_scale": 0.3}
+"""``random_splats`` options for these tests: means inside ``tiny_config()``'s bounds, small σ and α
+away from 0 and 1 (the dopacity head adds in logit space)."""
 
 
 # ---------------------------------------------------------------------------------- reference
@@ -118,7 +114,7 @@ def test_fast_evaluation_matches_the_slow_reference(seed):
 def test_new_field_is_the_identity_at_every_time():
     cfg = tiny_config()
     field = MotionField.initial(cfg, seed=3)
-    splats = random_splats(50)
+    splats = random_splats(0, 50, **IN_TINY_BOUNDS)
     for t in (0.5, 1.0, 2.5, 7.0):
         off = evaluate(field, splats.means, t)
         for a in (off.dmeans, off.dquats, off.dscales, off.dopacities):
@@ -136,7 +132,7 @@ def test_zeroed_heads_of_a_random_field_are_the_identity():
     last = cfg.mlp.head_depth - 1
     zero = lambda k: k.startswith("head.") and f".{last}." in k  # noqa: E731
     arrays = {k: (np.zeros_like(v) if zero(k) else v) for k, v in field.arrays.items()}
-    off = evaluate(MotionField(cfg, arrays), random_splats(30).means, 1.7)
+    off = evaluate(MotionField(cfg, arrays), random_splats(0, 30, **IN_TINY_BOUNDS).means, 1.7)
     assert not off.dmeans.any() and not off.dquats.any() and not off.dscales.any() and not off.dopacities.any()
 
 
@@ -145,7 +141,7 @@ def test_time_planes_at_one_make_the_field_static():
     field = random_field(cfg, seed=6)
     arrays = {k: (np.ones_like(v) if k.endswith("t") and ".plane_" in k else v) for k, v in field.arrays.items()}
     static = MotionField(cfg, arrays)
-    means = random_splats(30).means
+    means = random_splats(0, 30, **IN_TINY_BOUNDS).means
     a, b = evaluate(static, means, 0.5), evaluate(static, means, 2.4)
     np.testing.assert_array_equal(a.dmeans, b.dmeans)
     assert np.abs(a.dmeans).max() > 0
@@ -190,7 +186,7 @@ def linear_field(direction: np.ndarray, space_plane: str | None = None, space_ax
 def test_hand_built_field_translates_by_a_tau():
     a = np.array([0.3, -1.2, 2.0])
     field = linear_field(a)
-    splats = random_splats(64, lo=(-3, -1, 0), hi=(3, 4, 6))  # inside and outside the bounds
+    splats = random_splats(0, 64, 0, means_box=((-3, -1, 0), (3, 4, 6)))  # inside and outside the bounds
     for t in np.linspace(0.0, 4.0, 17):
         tau = np.clip(2 * (t - 1.0) / 2.0 - 1, -1, 1)
         off = evaluate(field, splats.means, float(t))
@@ -204,7 +200,7 @@ def test_hand_built_field_knows_each_plane_axis(plane, axis):
     field = linear_field(a, plane, axis)
     coord_index = dict(zip("xyz", range(3)))[plane[axis]]
     cfg = field.config
-    splats = random_splats(64, lo=cfg.bounds_min, hi=cfg.bounds_max)
+    splats = random_splats(0, 64, 0, means_box=(cfg.bounds_min, cfg.bounds_max))
     lo, hi = np.asarray(cfg.bounds_min), np.asarray(cfg.bounds_max)
     u = 2 * (splats.means.astype(np.float64) - lo) / (hi - lo) - 1
     for t in (1.0, 1.7, 3.0):
@@ -216,7 +212,7 @@ def test_hand_built_field_knows_each_plane_axis(plane, axis):
 def test_points_outside_the_bounds_are_clamped_never_nan():
     field = random_field(tiny_config(), seed=4)
     cfg = field.config
-    inside = random_splats(20).means.astype(np.float64)
+    inside = random_splats(0, 20, **IN_TINY_BOUNDS).means.astype(np.float64)
     far = inside.copy()
     far[:, 0] = np.where(np.arange(20) % 2, 1e30, -1e30)
     clamped = inside.copy()
@@ -240,7 +236,7 @@ def test_bad_positions_raise_located_errors(bad, match):
 
 def test_chunking_does_not_change_the_result():
     field = random_field(tiny_config(), seed=7)
-    means = random_splats(100).means
+    means = random_splats(0, 100, **IN_TINY_BOUNDS).means
     whole = evaluate_many(field, means, np.array([0.7, 1.9]), chunk=65536)
     parts = evaluate_many(field, means, np.array([0.7, 1.9]), chunk=7)
     np.testing.assert_allclose(parts.dmeans, whole.dmeans, rtol=1e-6, atol=1e-6)
@@ -250,7 +246,7 @@ def test_chunking_does_not_change_the_result():
 # ---------------------------------------------------------------------------------- baking
 def test_baking_at_2t_minus_1_frames_agrees_with_evaluation():
     field = random_field(tiny_config(), seed=8, scale=0.2)
-    splats = random_splats(40)
+    splats = random_splats(0, 40, **IN_TINY_BOUNDS)
     asset = SplatAsset(splats, FieldMotion(field), Metadata(name="walk"))
     frames = 2 * 16 - 1
     baked = bake(asset, frames=frames)
@@ -268,7 +264,7 @@ def test_baking_at_2t_minus_1_frames_agrees_with_evaluation():
 
 def test_bake_times_by_fps_frames_and_defaults():
     field = random_field(tiny_config(), seed=9)
-    asset = SplatAsset(random_splats(5), FieldMotion(field))
+    asset = SplatAsset(random_splats(0, 5, **IN_TINY_BOUNDS), FieldMotion(field))
     np.testing.assert_allclose(bake(asset, fps=2).times, [0.5, 1.0, 1.5, 2.0, 2.5])
     assert bake(asset).num_frames == field.config.frames
     np.testing.assert_allclose(bake(asset.replace(metadata=Metadata(fps=1.0))).times, [0.5, 1.5, 2.5])
@@ -282,7 +278,7 @@ def test_bake_times_by_fps_frames_and_defaults():
 
 def test_field_motion_cache_and_rebake():
     field = random_field(tiny_config(), seed=11, scale=0.2)
-    splats = random_splats(12)
+    splats = random_splats(0, 12, **IN_TINY_BOUNDS)
     motion = FieldMotion(field)
     assert motion.kind == "field" and motion.authoritative == "field"
     fresh = motion.to_baked(splats)
@@ -302,7 +298,7 @@ def test_field_motion_cache_and_rebake():
 
 def test_validate_reports_a_bad_cache_under_motion_baked():
     field = MotionField.initial(tiny_config())
-    splats = random_splats(6)
+    splats = random_splats(0, 6, **IN_TINY_BOUNDS)
     good = FieldMotion(field).to_baked(splats)
     wrong = good.__class__(times=good.times, offsets=good.offsets[:, :5])
     assert validate(SplatAsset(splats, FieldMotion(field, good))) == []

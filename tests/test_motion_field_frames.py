@@ -25,9 +25,9 @@ from animus3d_io.field import FieldMotion, bake, evaluate_many, field_view, reba
 from animus3d_io.motion import Motion
 from animus3d_io.quaternions import quat_to_matrix
 from animus3d_io.transforms import TransformedMotion, convert_frame, transform_asset
-from tests.strategies import all_frame_codes
+from tests.strategies import all_frame_codes, random_splats
 
-from .test_motion_field import random_field, random_splats, tiny_config
+from .test_motion_field import IN_TINY_BOUNDS, random_field, tiny_config
 
 field_motion_module = importlib.import_module("animus3d_io.field.motion")  # where the field meets the asset
 
@@ -48,7 +48,8 @@ TIMES = np.array([0.61, 0.97, 1.37, 2.03])
 def _field_asset(seed: int = 0, n: int = 24, frame: str = "RDF", fps: float | None = 4.0) -> SplatAsset:
     """An asset whose random field moves every splat: Δx, Δq, Δs and Δo are all non-zero."""
     field = random_field(tiny_config(), seed=seed, scale=0.5)
-    asset = SplatAsset(random_splats(n, seed=seed), FieldMotion(field), Metadata(name="walk", fps=fps, frame=frame))
+    splats = random_splats(seed, n, **IN_TINY_BOUNDS)
+    asset = SplatAsset(splats, FieldMotion(field), Metadata(name="walk", fps=fps, frame=frame))
     dq = evaluate_many(field, asset.splats.means, TIMES).dquats
     assert np.abs(dq).max() > 0.05  # the test is only meaningful when the field really turns splats
     return asset

@@ -24,7 +24,8 @@ from animus3d_io.errors import FormatError
 from animus3d_io.field import FieldMotion, GridConfig, MLPConfig, MotionField, MotionFieldConfig, load_field, save_field
 from animus3d_io.field.storage import METADATA_KEY, field_from_bytes, field_to_bytes
 
-from .test_motion_field import random_field, random_splats, tiny_config
+from .strategies import random_splats
+from .test_motion_field import IN_TINY_BOUNDS, random_field, tiny_config
 
 SCHEMA = json.loads((Path(animus3d_io.__file__).parent / "schemas" / "motion_field_config.schema.json").read_text())
 REPO = Path(__file__).resolve().parents[1]
@@ -189,7 +190,7 @@ def test_a_failed_save_leaves_nothing_behind(tmp_path):
 # ---------------------------------------------------------------------------------- the bake command
 def _field_asset(n=10) -> SplatAsset:
     field = random_field(tiny_config(), seed=4, scale=0.2)
-    return SplatAsset(random_splats(n), FieldMotion(field), Metadata(name="walk", fps=8.0))
+    return SplatAsset(random_splats(0, n, **IN_TINY_BOUNDS), FieldMotion(field), Metadata(name="walk", fps=8.0))
 
 
 def test_bake_command_rebakes_at_the_requested_rate(monkeypatch, capsys):
@@ -245,14 +246,15 @@ def test_trained_field_survives_usd_and_gltf_and_rebakes_without_torch(tmp_path,
     from animus3d_train.motion_field import TorchMotionField
 
     module = TorchMotionField(tiny_config())
-    means = torch.from_numpy(random_splats(24).means)
+    means = torch.from_numpy(random_splats(0, 24, **IN_TINY_BOUNDS).means)
     opt = torch.optim.Adam(module.parameters(), lr=1e-2)
     for _ in range(3):
         opt.zero_grad()
         module(means, torch.tensor([0.5, 2.5], dtype=torch.float64)).dmeans.sum().backward()
         opt.step()
     field = module.to_field()
-    asset = SplatAsset(random_splats(24), FieldMotion(field), Metadata(name="walk", fps=8.0, frame=frame))
+    splats = random_splats(0, 24, **IN_TINY_BOUNDS)
+    asset = SplatAsset(splats, FieldMotion(field), Metadata(name="walk", fps=8.0, frame=frame))
     path = tmp_path / f"walk{suffix}"
     animus3d_io.save(asset, path)
     back = animus3d_io.load(path)

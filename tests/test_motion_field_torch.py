@@ -19,7 +19,8 @@ from animus3d_io.field import (  # noqa: E402
 )
 from animus3d_train.motion_field import TorchMotionField  # noqa: E402
 
-from .test_motion_field import random_field, random_splats, tiny_config  # noqa: E402
+from .strategies import random_splats  # noqa: E402
+from .test_motion_field import IN_TINY_BOUNDS, random_field, tiny_config  # noqa: E402
 
 
 def _torch_offsets(module, means, times, dtype=torch.float32):
@@ -55,7 +56,7 @@ def test_torch_equals_numpy_with_default_config_sizes():
 
 def test_apply_equals_numpy_baking():
     field = random_field(tiny_config(), seed=4, scale=0.2)
-    splats = random_splats(30)
+    splats = random_splats(0, 30, **IN_TINY_BOUNDS)
     times = np.linspace(0.5, 2.5, 7)
     baked = bake_field(field, splats, times)
     module = TorchMotionField.from_field(field)
@@ -72,7 +73,7 @@ def test_apply_equals_numpy_baking():
 def test_new_module_is_the_identity_and_heads_default():
     cfg = tiny_config(heads=("dpos",))
     module = TorchMotionField(cfg)
-    splats = random_splats(20)
+    splats = random_splats(0, 20, **IN_TINY_BOUNDS)
     t = lambda a: torch.from_numpy(np.asarray(a))  # noqa: E731
     with torch.no_grad():
         out = module(t(splats.means), torch.tensor([0.5, 1.5]))
@@ -107,7 +108,7 @@ def test_trained_parameters_come_back_through_to_field():
     cfg = tiny_config()
     module = TorchMotionField(cfg)
     opt = torch.optim.Adam(module.parameters(), lr=1e-2)
-    means = torch.from_numpy(random_splats(32).means)
+    means = torch.from_numpy(random_splats(0, 32, **IN_TINY_BOUNDS).means)
     times = torch.tensor([0.5, 1.5, 2.5], dtype=torch.float64)
     target = torch.randn(3, 32, 3) * 0.1
     for _ in range(5):

@@ -48,8 +48,14 @@ VALID = {
                          "(external|embedded, default external), color_fallback (bool, default true), "
                          "orientation (gltf|splat-transform, default gltf)"),
     ("gltf", "reader"): "valid glTF reader options: frame (source|frame|none, default none)",
+    ("fourdgs", "writer"): ("valid 4dgs writer options: profile (fine|default|coarse, default fine), keyframe_every "
+                            "(int, default 8), delta_mode (chained|keyframe, default chained), on_loss (warn|error, "
+                            "default warn)"),
 }
-FILES = {"ply": "o.ply", "ply-sequence": "o_frames", "usd": "o.usda", "gltf": "o.glb"}
+FILES = {"ply": "o.ply", "ply-sequence": "o_frames", "usd": "o.usda", "gltf": "o.glb", "fourdgs": "o.4dgs"}
+NO_READ_ROWS = {"fourdgs"}
+"""Formats whose reader rows live in their own test file (tests/test_fourdgs.py, skipped without fourdgs), so
+the ``files`` fixture writes none of them: their writer rows fail before the format's library is imported."""
 FRAME_CODE = ("coordinate frame 'XYZ': expected three letters from R L U D F B, one per axis (e.g. 'RDF' for "
               "COLMAP, 'RUB' for glTF)")
 
@@ -105,6 +111,14 @@ MALFORMED: list[tuple[str, str, str, dict[str, Any], str]] = [
      "unknown glTF reader option(s) ['frames'] (frames='RUB'; did you mean 'frame'?)"),
     ("gltf", "reader", "bad frame", {"frame": "XYZ"},
      "value 'XYZ': glTF option frame: expected 'source' or a coordinate frame code such as RDF or RUB or none"),
+    ("fourdgs", "writer", "unknown key", {"profil": "fine"},
+     "unknown 4dgs writer option(s) ['profil'] (profil='fine'; did you mean 'profile'?)"),
+    ("fourdgs", "writer", "bad enum", {"delta_mode": "both"},
+     "value 'both': 4dgs option delta_mode: must be one of ['chained', 'keyframe']"),
+    ("fourdgs", "writer", "bad int", {"keyframe_every": "eight"},
+     "value 'eight': 4dgs option keyframe_every: expected an integer"),
+    ("fourdgs", "writer", "wrong type", {"keyframe_every": 2.5},
+     "value 2.5: 4dgs option keyframe_every: expected an integer (got float)"),
 ]
 IDS = [f"{fmt}-{role}-{kind}-{next(iter(opts))}" for fmt, role, kind, opts, _ in MALFORMED]
 
@@ -119,6 +133,8 @@ def files(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("sources")
     out = {}
     for fmt, name in FILES.items():
+        if fmt in NO_READ_ROWS:
+            continue
         out[fmt] = folder / name
         animus3d_io.save(_asset(0 if fmt == "ply" else 2), out[fmt], format=fmt)
     return out

@@ -162,7 +162,9 @@ def test_folder_without_manifest_gets_a_valid_template(tmp_path: Path, rng) -> N
         ply.write_splats(base.replace(means=base.means + np.float32(k)), folder / f"t{k}.ply")
     with pytest.raises(FormatError, match=r"foreign: no sequence\.json in this folder \(3 \.ply files found\)") as err:
         animus3d_io.load(folder)
-    template = json.loads(str(err.value).split("like this (schema: schemas/sequence_manifest.schema.json):\n", 1)[1])
+    hint = "like this (its JSON Schema ships with the package: animus3d_io/schemas/sequence_manifest.schema.json):\n"
+    template = json.loads(str(err.value).split(hint, 1)[1])
+    assert (Path(animus3d_io.__file__).parent / "schemas" / "sequence_manifest.schema.json").is_file()  # it does
     assert list(Draft202012Validator(SCHEMA).iter_errors(template)) == []
     (folder / "sequence.json").write_text(json.dumps(template))  # the hint works as written
     assert animus3d_io.load(folder).motion.num_frames == 3

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -45,6 +46,18 @@ def test_unknown_format_lists_the_known_ones(tmp_path):
         animus3d_io.save(_asset(), path)
     with pytest.raises(UnknownFormatError, match="unknown format 'bogus'; known formats: ply, ply-sequence"):
         animus3d_io.load(path, format="bogus")
+
+
+def test_an_unknown_format_is_refused_without_echoing_the_file(tmp_path):
+    """A file that failed every magic check may hold anything (a key, a password): none of its bytes are shown."""
+    path = tmp_path / "secret.xyz"
+    path.write_bytes(b"PASSWORD=hunter2\n")
+    with pytest.raises(UnknownFormatError) as caught:
+        animus3d_io.load(path)
+    message = str(caught.value)
+    assert re.search(r"secret\.xyz: unrecognised format \(its first bytes match no format's magic, and no format "
+                     r"reads the suffix '\.xyz'\); known formats: ", message), message
+    assert "PASSWORD" not in message and "hunter" not in message and "b'" not in message
 
 
 def test_empty_and_missing_files(tmp_path):

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import animus3d_io as a3
 from animus3d_io import BakedMotion, FormatError, Metadata, SplatAsset
 
-from .usd_assets import offsets_tolerance, random_asset
+from .strategies import PROVENANCE, offsets_tolerance, random_asset
 
 pxr = pytest.importorskip("pxr")
 from pxr import Gf, Usd, UsdGeom, UsdVol, Vt  # noqa: E402
@@ -25,6 +25,9 @@ from pxr import Gf, Usd, UsdGeom, UsdVol, Vt  # noqa: E402
 usd = pytest.importorskip("animus3d_io.formats.usd")
 
 SUFFIXES = (".usda", ".usdc", ".usdz")
+USD = {"frame": "RUB", "provenance": PROVENANCE}
+"""What these tests build by default: USD's own frame (nothing is converted on write, so values
+compare bit for bit) and a nested provenance that the metadata must carry."""
 
 
 def assert_same_asset(got: SplatAsset, want: SplatAsset) -> None:
@@ -53,7 +56,7 @@ def assert_same_asset(got: SplatAsset, want: SplatAsset) -> None:
 @pytest.mark.parametrize("degree", [0, 1, 2, 3])
 @pytest.mark.parametrize("frames", [0, 4])
 def test_round_trip(tmp_path: Path, suffix: str, degree: int, frames: int) -> None:
-    asset = random_asset(seed=degree * 10 + frames, degree=degree, frames=frames)
+    asset = random_asset(seed=degree * 10 + frames, sh_degree=degree, frames=frames, **USD)
     path = tmp_path / f"walk{suffix}"
     a3.save(asset, path)
     assert_same_asset(a3.load(path), asset)
@@ -69,7 +72,7 @@ def test_round_trip(tmp_path: Path, suffix: str, degree: int, frames: int) -> No
     suffix=st.sampled_from([".usda", ".usdc"]),
 )
 def test_round_trip_random(tmp_path_factory, seed, n, degree, frames, animate, suffix) -> None:
-    asset = random_asset(seed=seed, n=n, degree=degree, frames=frames, animate=tuple(animate))
+    asset = random_asset(seed=seed, n=n, sh_degree=degree, frames=frames, animate=tuple(animate), **USD)
     path = tmp_path_factory.mktemp("h") / f"a{suffix}"
     a3.save(asset, path)
     assert_same_asset(a3.load(path), asset)
@@ -78,7 +81,7 @@ def test_round_trip_random(tmp_path_factory, seed, n, degree, frames, animate, s
 def test_irregular_times_and_no_fps_restored_exactly(tmp_path: Path) -> None:
     times = np.array([0.0, 0.1, 0.1 + 1e-7, 0.37, 1 / 3])
     times.sort()
-    asset = random_asset(seed=3, frames=5, fps=None, times=times)
+    asset = random_asset(seed=3, frames=5, fps=None, times=times, **USD)
     path = tmp_path / "odd.usdc"
     a3.save(asset, path)
     got = a3.load(path)
@@ -87,7 +90,7 @@ def test_irregular_times_and_no_fps_restored_exactly(tmp_path: Path) -> None:
 
 
 def test_extras_round_trip_every_dtype(tmp_path: Path) -> None:
-    asset = random_asset(seed=4, n=5, frames=0)
+    asset = random_asset(seed=4, n=5, frames=0, **USD)
     extras = {
         "label": np.arange(5, dtype=np.int32),
         "features.0": np.linspace(0, 1, 10, dtype=np.float32).reshape(5, 2),
@@ -102,7 +105,7 @@ def test_extras_round_trip_every_dtype(tmp_path: Path) -> None:
 
 
 def test_half_option_writes_half_attributes_only(tmp_path: Path) -> None:
-    asset = random_asset(seed=5, degree=2, frames=3)
+    asset = random_asset(seed=5, sh_degree=2, frames=3, name="asset5", **USD)
     path = tmp_path / "half.usdc"
     a3.save(asset, path, half=True)
     stage = Usd.Stage.Open(str(path))
@@ -119,7 +122,7 @@ def test_half_option_writes_half_attributes_only(tmp_path: Path) -> None:
 
 
 def test_half_refuses_values_beyond_half_range(tmp_path: Path) -> None:
-    asset = random_asset(seed=6, frames=0)
+    asset = random_asset(seed=6, frames=0, **USD)
     means = asset.splats.means.copy()
     means[2, 1] = 1e6
     asset = asset.replace(splats=asset.splats.replace(means=means))
@@ -131,7 +134,7 @@ def test_half_refuses_values_beyond_half_range(tmp_path: Path) -> None:
 def test_colmap_frame_is_rotated_to_y_up(tmp_path: Path) -> None:
     from animus3d_io.transforms import convert_frame
 
-    asset = random_asset(seed=7, degree=3, frames=3, frame="RDF")
+    asset = random_asset(seed=7, sh_degree=3, frames=3, frame="RDF", provenance=PROVENANCE)
     path = tmp_path / "colmap.usda"
     a3.save(asset, path)
     stage = Usd.Stage.Open(str(path))
@@ -153,7 +156,7 @@ def test_colmap_frame_is_rotated_to_y_up(tmp_path: Path) -> None:
 def test_up_axis(tmp_path: Path, frame: str, up_axis, stage_up: str, read_frame: str) -> None:
     from animus3d_io.transforms import convert_frame
 
-    asset = random_asset(seed=8, degree=1, frames=2, frame=frame)
+    asset = random_asset(seed=8, sh_degree=1, frames=2, frame=frame, provenance=PROVENANCE)
     path = tmp_path / "up.usdc"
     a3.save(asset, path, up_axis=up_axis)
     assert UsdGeom.GetStageUpAxis(Usd.Stage.Open(str(path))) == stage_up
@@ -163,7 +166,7 @@ def test_up_axis(tmp_path: Path, frame: str, up_axis, stage_up: str, read_frame:
 
 
 def test_fallback_option_and_reader_ignores_fallback(tmp_path: Path) -> None:
-    asset = random_asset(seed=9, frames=3)
+    asset = random_asset(seed=9, frames=3, name="asset9", **USD)
     with_fb, without = tmp_path / "fb.usda", tmp_path / "nofb.usda"
     a3.save(asset, with_fb)
     a3.save(asset, without, fallback=False)
@@ -176,7 +179,7 @@ def test_fallback_option_and_reader_ignores_fallback(tmp_path: Path) -> None:
 
 
 def test_points_alone_read_as_isotropic_splats_with_warning(tmp_path: Path) -> None:
-    asset = random_asset(seed=10, frames=3, animate=("scales", "opacities"))
+    asset = random_asset(seed=10, frames=3, name="asset10", animate=("scales", "opacities"), **USD)
     path = tmp_path / "fb.usdc"
     a3.save(asset, path)
     stage = Usd.Stage.Open(str(path))
@@ -266,7 +269,7 @@ def test_parent_xform_ignored_with_warning_or_baked(tmp_path: Path) -> None:
 
 
 def _broken(path: Path, mutate) -> Path:
-    asset = random_asset(seed=11, n=5, degree=1, frames=3)
+    asset = random_asset(seed=11, n=5, sh_degree=1, frames=3, name="asset11", **USD)
     a3.save(asset, path, fallback=False)
     stage = Usd.Stage.Open(str(path))
     mutate(stage.GetPrimAtPath("/asset11/Splats"))
@@ -317,7 +320,7 @@ def test_no_splat_prim(tmp_path: Path) -> None:
 def test_usdz_package_rules_by_reading_headers(tmp_path: Path) -> None:
     from animus3d_io.formats.usd.usdz import ALIGNMENT, local_entries, package_problems
 
-    asset = random_asset(seed=12, n=33, degree=3, frames=2)
+    asset = random_asset(seed=12, n=33, sh_degree=3, frames=2, **USD)
     path = tmp_path / "pkg.usdz"
     a3.save(asset, path)
     data = path.read_bytes()
@@ -337,7 +340,7 @@ def test_motion_field_embedded_bit_for_bit(tmp_path: Path) -> None:
     arrays = {k: (v + np.float32(1e-3) * np.arange(v.size, dtype=np.float32).reshape(v.shape)) for k, v in
               f.arrays.items()}
     f = field.MotionField(cfg, arrays)
-    base = random_asset(seed=13, n=6, frames=0)
+    base = random_asset(seed=13, n=6, frames=0, name="asset13", **USD)
     asset = base.replace(motion=field.FieldMotion(f), metadata=base.metadata.replace(fps=None))
     for suffix in (".usda", ".usdc", ".usdz"):
         path = tmp_path / f"field{suffix}"
@@ -360,7 +363,7 @@ def test_field_through_frame_change_keeps_the_field(tmp_path: Path) -> None:
     cfg = field.MotionFieldConfig(grid=field.GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
                                   mlp=field.MLPConfig(trunk_width=4, head_width=4), frames=2)
     f = field.MotionField.initial(cfg, seed=4)
-    base = random_asset(seed=14, n=4, frames=0, frame="RDF")
+    base = random_asset(seed=14, n=4, frames=0, frame="RDF", provenance=PROVENANCE)
     asset = base.replace(motion=field.FieldMotion(f))
     path = tmp_path / "rdf_field.usda"
     a3.save(asset, path)
@@ -389,7 +392,7 @@ def test_field_reads_without_the_schema_plugin(tmp_path: Path) -> None:
     cfg = field.MotionFieldConfig(grid=field.GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
                                   mlp=field.MLPConfig(trunk_width=4, head_width=4), frames=2)
     f = field.MotionField.initial(cfg, seed=5)
-    base = random_asset(seed=15, n=4, frames=0)
+    base = random_asset(seed=15, n=4, frames=0, **USD)
     path = tmp_path / "f.usdc"
     a3.save(base.replace(motion=field.FieldMotion(f)), path)
     out = subprocess.run([sys.executable, "-c", _WITHOUT_PLUGIN, str(path)], capture_output=True, text=True,
@@ -412,7 +415,7 @@ def test_import_animus3d_io_does_not_import_pxr() -> None:
 
 
 def test_static_asset_metadata_and_empty_asset(tmp_path: Path) -> None:
-    asset = random_asset(seed=16, n=0, frames=0)
+    asset = random_asset(seed=16, n=0, frames=0, **USD)
     asset = asset.replace(metadata=Metadata(name="empty one", meters_per_unit=0.01, color_space="lin_rec709_display",
                                             frame="RFU"))
     path = tmp_path / "empty.usdc"
@@ -427,11 +430,11 @@ def test_unknown_option_is_refused(tmp_path: Path) -> None:
     # Adapted (issue 11): the message now comes from the shared option parser ("unknown USD writer
     # option(s) [...]; valid USD writer options: ..."); the error is still a TypeError (an OptionError).
     with pytest.raises(TypeError, match=r"unknown USD writer option\(s\) \['halfs'\].*valid USD writer options: half"):
-        a3.save(random_asset(frames=0), tmp_path / "x.usda", halfs=True)
+        a3.save(random_asset(frames=0, **USD), tmp_path / "x.usda", halfs=True)
 
 
 def test_baked_motion_without_attribute_changes(tmp_path: Path) -> None:
-    asset = random_asset(seed=17, n=3, frames=2, animate=())
+    asset = random_asset(seed=17, n=3, frames=2, animate=(), **USD)
     asset = asset.replace(motion=BakedMotion(times=asset.motion.times, offsets=np.zeros((2, 3, 3))))
     path = tmp_path / "still.usda"
     a3.save(asset, path)

@@ -10,7 +10,7 @@ import pytest
 import animus3d_io as a3
 from animus3d_io.activations import SH_C0
 
-from .usd_assets import random_asset
+from .strategies import PROVENANCE, random_asset
 
 pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom, UsdVol  # noqa: E402
@@ -23,7 +23,7 @@ def _quats(value) -> np.ndarray:
 
 @pytest.fixture(params=[".usda", ".usdc", ".usdz"])
 def written(request, tmp_path: Path):
-    asset = random_asset(seed=21, n=7, degree=2, frames=4)
+    asset = random_asset(seed=21, n=7, sh_degree=2, frames=4, frame="RUB", provenance=PROVENANCE)
     path = tmp_path / f"walk{request.param}"
     a3.save(asset, path)
     stage = Usd.Stage.Open(str(path))

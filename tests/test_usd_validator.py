@@ -11,7 +11,7 @@ import pytest
 
 import animus3d_io as a3
 
-from .usd_assets import random_asset
+from .strategies import PROVENANCE, random_asset
 
 pxr = pytest.importorskip("pxr")
 from pxr import Gf, Usd, UsdGeom, UsdVol, Vt  # noqa: E402
@@ -141,7 +141,7 @@ def test_generic_validators_do_run(tmp_path: Path) -> None:
 @pytest.mark.parametrize("suffix", [".usda", ".usdc", ".usdz"])
 @pytest.mark.parametrize("half", [False, True])
 def test_our_files_are_clean(tmp_path: Path, suffix: str, half: bool) -> None:
-    asset = random_asset(seed=31, n=20, degree=3, frames=3, frame="RDF")
+    asset = random_asset(seed=31, n=20, sh_degree=3, frames=3, frame="RDF", provenance=PROVENANCE)
     path = tmp_path / f"ours{suffix}"
     a3.save(asset, path, half=half)
     assert usd.validate_file(path) == []
@@ -161,7 +161,7 @@ def _zip(path: Path, layer: Path, compress: bool = False, pad: bool = False) -> 
 ])
 def test_usdz_packaging_rules(tmp_path: Path, case, compress, pad, message) -> None:
     layer = tmp_path / "x.usdc"
-    a3.save(random_asset(seed=32, n=5, frames=0), layer)
+    a3.save(random_asset(seed=32, n=5, frame="RUB", provenance=PROVENANCE), layer)
     path = tmp_path / "bad.usdz"
     _zip(path, layer, compress, pad)
     problems = usd.validate_file(path, generic=False)
@@ -170,9 +170,9 @@ def test_usdz_packaging_rules(tmp_path: Path, case, compress, pad, message) -> N
 
 def test_truncated_usdz_header_is_reported_not_trusted(tmp_path: Path) -> None:
     layer = tmp_path / "x.usdc"
-    a3.save(random_asset(seed=33, n=5, frames=0), layer)
+    a3.save(random_asset(seed=33, n=5, frame="RUB", provenance=PROVENANCE), layer)
     good = tmp_path / "good.usdz"
-    a3.save(random_asset(seed=33, n=5, frames=0), good)
+    a3.save(random_asset(seed=33, n=5, frame="RUB", provenance=PROVENANCE), good)
     data = good.read_bytes()
     bad = tmp_path / "cut.usdz"
     bad.write_bytes(data[: len(data) // 2])

@@ -42,6 +42,9 @@ def run(args: argparse.Namespace) -> int:
         return 1
     outputs = save(baked_asset, args.output, format=args.format)
     baked = baked_asset.baked_motion()
+    if baked is None:  # rebake always leaves a motion field with baked frames
+        print(f"animus3d bake: error: {args.input}: re-baking produced no frames", file=sys.stderr)
+        return 1
     t0, t1 = baked.time_range
     print(f"baked {baked.num_frames} frames ({t0:.6g} s .. {t1:.6g} s, {baked_asset.metadata.fps:g} fps) "
           f"of {asset.count:,} splats -> {', '.join(str(p) for p in outputs)}")

@@ -103,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
     except (Animus3DError, FileNotFoundError) as exc:
         print(f"animus3d convert: error: {exc}", file=sys.stderr)
         return 1
-    frames = asset.baked_motion().num_frames if asset.motion is not None else 0
+    baked = asset.baked_motion()
+    frames = 0 if baked is None else baked.num_frames
     change = f", frame {before} → {asset.metadata.frame.code}" if asset.metadata.frame.code != before else ""
     print(f"{args.input} → {', '.join(str(p) for p in written)}: {asset.count} splats, "
           f"SH degree {asset.splats.sh_degree}, {frames} frames{change}")

@@ -132,7 +132,7 @@ def _import_command(name: str, command: Command | _Unloadable) -> ModuleType:
 def build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, str | None]:
     """The parser with every command listed; only the chosen command's module is imported."""
     commands = registered_commands()
-    parser = argparse.ArgumentParser(prog="animus3d", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="animus3d", description=__doc__.splitlines()[0].replace("``", ""))
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

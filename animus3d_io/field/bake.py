@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..activations import logit, sigmoid
+from ..errors import FormatError
 from ..motion import BakedMotion
 from ..progress import progress
 from ..splats import Splats
@@ -46,9 +47,20 @@ def bake_field(field: MotionField, canonical: Splats, times: np.ndarray, chunk: 
         offsets[:, start:stop] = off.dmeans
         for k in range(t_count):
             if quats is not None:
-                quats[k, start:stop] = normalize_quats_eps(canonical.quats[start:stop] + off.dquats[k])
+                dquats = _head(off.dquats, "drot", field)
+                quats[k, start:stop] = normalize_quats_eps(canonical.quats[start:stop] + dquats[k])
             if scales is not None:
-                scales[k, start:stop] = canonical.scales[start:stop] * np.exp(off.dscales[k].astype(np.float64))
-            if opacities is not None:
-                opacities[k, start:stop] = sigmoid(logit_alpha[start:stop].astype(np.float64) + off.dopacities[k])
+                dscales = _head(off.dscales, "dscale", field)
+                scales[k, start:stop] = canonical.scales[start:stop] * np.exp(dscales[k].astype(np.float64))
+            if opacities is not None and logit_alpha is not None:  # both set when the field has dopacity
+                dopacities = _head(off.dopacities, "dopacity", field)
+                opacities[k, start:stop] = sigmoid(logit_alpha[start:stop].astype(np.float64) + dopacities[k])
     return BakedMotion(times=times, offsets=offsets, quats=quats, scales=scales, opacities=opacities)
+
+
+def _head(values: np.ndarray | None, name: str, field: MotionField) -> np.ndarray:
+    """The output of head ``name``, which the field's config declares (so evaluation produced it)."""
+    if values is None:
+        raise FormatError(f"motion field head {name!r} is declared but gave no output", path=field.source,
+                          attribute=name)
+    return values

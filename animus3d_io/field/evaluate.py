@@ -228,7 +228,7 @@ def evaluate(field: MotionField, means: np.ndarray, t: float, chunk: int = DEFAU
     """
     many = evaluate_many(field, means, np.asarray([float(t)]), chunk=chunk)
     first = lambda a: None if a is None else a[0]  # noqa: E731
-    return FieldOffsets(first(many.dmeans), first(many.dquats), first(many.dscales), first(many.dopacities))
+    return FieldOffsets(many.dmeans[0], first(many.dquats), first(many.dscales), first(many.dopacities))
 
 
 def normalize_quats_eps(q: np.ndarray) -> np.ndarray:

@@ -2,24 +2,27 @@
 
 from __future__ import annotations
 
-import json
 from functools import lru_cache
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from ..resources import read_schema, schema_file
+
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
 
 SCHEMA_NAME = "motion_field_config.schema.json"
 
 
-def schema_path() -> Path:
-    """Where the JSON Schema lives (``animus3d_io/schemas`` links to the repository's ``schemas/``)."""
-    return Path(__file__).resolve().parent.parent / "schemas" / SCHEMA_NAME
+def schema_path() -> Traversable:
+    """The shipped JSON Schema (:func:`animus3d_io.resources.schema_file`)."""
+    return schema_file(SCHEMA_NAME)
 
 
 @lru_cache(maxsize=1)
 def _validator() -> Any:
     import jsonschema
 
-    schema = json.loads(schema_path().read_text(encoding="utf-8"))
+    schema = read_schema(SCHEMA_NAME)
     cls = jsonschema.validators.validator_for(schema)
     cls.check_schema(schema)
     return cls(schema)

@@ -152,17 +152,18 @@ def field_from_bytes(data: bytes, source: str | None = None, config: MotionField
 
     meta = _header_metadata(bytes(data), source)
     own = config_loads(meta[METADATA_KEY], source, f"metadata {METADATA_KEY!r}") if METADATA_KEY in meta else None
-    if own is None and config is None:
+    chosen = own if own is not None else config
+    if chosen is None:
         raise FormatError(f"safetensors metadata has no {METADATA_KEY!r} and no config was given", path=source)
     if own is not None and config is not None and own != config:
         raise FormatError("the blob's embedded config differs from the one given", path=source,
                           attribute=METADATA_KEY)
-    check_parameter_count(own or config, _tensor_shapes(bytes(data), source), source)
+    check_parameter_count(chosen, _tensor_shapes(bytes(data), source), source)
     try:
         arrays = safetensors.numpy.load(bytes(data))
     except SafetensorError as exc:
         raise FormatError(f"not a readable safetensors blob ({exc})", path=source) from exc
-    return MotionField(own or config, arrays, source=source)
+    return MotionField(chosen, arrays, source=source)
 
 
 def sidecar_path(path: str | Path) -> Path:

@@ -251,7 +251,7 @@ def _header_bytes(fields: list[tuple[str, str]], n: int, metadata: Metadata, enc
 
 def _write_rows(fh: BinaryIO, rows: np.ndarray) -> None:
     """Append one chunk of encoded rows (kept separate so tests can make a write fail midway)."""
-    fh.write(memoryview(np.ascontiguousarray(rows)).cast("B"))
+    fh.write(np.ascontiguousarray(rows).data.cast("B"))
 
 
 def write_splats(splats: Splats, path: str | Path, metadata: Metadata | None = None, *, ascii: bool = False) -> None:

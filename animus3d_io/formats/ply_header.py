@@ -130,7 +130,7 @@ class PlyHeader:
         return out
 
 
-def _header_error(path: Path, lineno: int, text: str, message: str) -> FormatError:
+def _header_error(path: Path, lineno: int, text: str | bytes, message: str) -> FormatError:
     return FormatError(f"header line {lineno}: {message}", path=path, value=text)
 
 
@@ -269,8 +269,8 @@ def layout_errors(header: PlyHeader, path: Path) -> tuple[SplatLayout | None, li
         return None, [compressed]
     vertex = header.element(ELEMENT)
     if vertex is None:
-        names = ", ".join(repr(e.name) for e in header.elements) or "none"
-        return None, [FormatError(f"no element 'vertex' (elements: {names})", path=path)]
+        listed = ", ".join(repr(e.name) for e in header.elements) or "none"
+        return None, [FormatError(f"no element 'vertex' (elements: {listed})", path=path)]
     errors: list[FormatError] = []
     names = [p.name for p in vertex.properties]
     missing = [n for n in REQUIRED if n not in names]
@@ -295,7 +295,7 @@ def layout_errors(header: PlyHeader, path: Path) -> tuple[SplatLayout | None, li
         elif (p.name in REQUIRED or p.name in rest) and p.dtype not in ("f4", "f8"):
             errors.append(FormatError(f"type {p.type_name!r}: a core 3DGS property must be float or double",
                                       path=path, element=ELEMENT, attribute=p.name, value=p.type_name))
-    if errors:
+    if errors or degree is None:  # an unknown f_rest count is one of the errors
         return None, errors
     core = tuple([*REQUIRED[:6], *rest, *REQUIRED[6:]])
     extras = tuple(n for n in names if n not in core)
@@ -395,6 +395,8 @@ def checked_layout(path: Path) -> tuple[PlyHeader, SplatLayout]:
     layout, errors = layout_errors(header, path)
     if errors:
         raise errors[0]
+    if layout is None:  # layout_errors returns a layout whenever it finds no error
+        raise FormatError("no 3DGS splat layout in the header", path=path, element=ELEMENT)
     errors = size_errors(header, path, path.stat().st_size)
     if errors:
         raise errors[0]

@@ -8,6 +8,7 @@ Values are activated in float64 by :mod:`animus3d_io.activations`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -34,11 +35,14 @@ class Decoder:
 
     def __init__(self, layout: SplatLayout, row_dtype: np.dtype, n: int, path: Path, collect: bool) -> None:
         self.layout, self.path, self.collect = layout, path, collect
-        bases = {row_dtype.fields[name][0].str[1:] for name in row_dtype.names}
+        fields, names = row_dtype.fields, row_dtype.names
+        if fields is None or names is None:  # vertex.dtype() is always structured
+            raise FormatError("the vertex rows have no named properties", path=path, element=ELEMENT)
+        bases = {fields[name][0].str[1:] for name in names}
         self.uniform = len(bases) == 1
         if self.uniform:
-            self.base = np.dtype(row_dtype.fields[row_dtype.names[0]][0])
-            order = list(row_dtype.names)
+            self.base = np.dtype(fields[names[0]][0])
+            order = list(names)
         else:
             order = list(layout.core)
         self.width = len(order)
@@ -59,7 +63,7 @@ class Decoder:
         self.opacities = np.empty(n, np.float32)
         self.scales = np.empty((n, 3), np.float32)
         self.quats = np.empty((n, 4), np.float32)
-        self.extras = {name: np.empty(n, row_dtype.fields[name][0].newbyteorder("=")) for name in layout.extras}
+        self.extras = {name: np.empty(n, fields[name][0].newbyteorder("=")) for name in layout.extras}
         self.findings: dict[tuple[str, str], list[Any]] = {}
         self._flat: dict[str, np.ndarray] = {}
         rows = min(self.rows, n)
@@ -231,7 +235,7 @@ def decode(path: Path, header: PlyHeader, layout: SplatLayout, collect: bool) ->
         decoder = Decoder(layout, row_dtype, vertex.count, path, collect)
         rows = decoder.rows
         buf = np.empty(rows * row_dtype.itemsize, np.uint8)
-        view = memoryview(buf)
+        view = buf.data
         with open(path, "rb") as fh:
             fh.seek(header.body_offset)
             for start in range(0, vertex.count, rows):
@@ -386,9 +390,10 @@ class Encoder:
         out[:, 7 + k3:10 + k3] = log_scale(s.scales[i:j])
         out[:, 10 + k3:14 + k3] = s.quats[i:j]
 
-    def chunks(self) -> Any:
+    def chunks(self) -> Iterator[np.ndarray]:
         """Yield ``[n]`` structured (or ``[n, C]`` float32) chunks of encoded rows."""
         n_core = 14 + self.sh_src.size
+        buf: np.ndarray
         if self.uniform:
             buf = np.empty((self.rows, self.width), "<f4")
         else:

@@ -33,6 +33,7 @@ from ..json_text import loads as json_loads
 from ..motion import BakedMotion
 from ..progress import progress
 from ..provenance import source_record
+from ..resources import read_schema
 from ..splats import Splats
 from . import ply
 from .foreign import sog_meta_error
@@ -50,10 +51,7 @@ _FRAME_FILE = re.compile(r"^frame_.*\.ply$")
 
 @lru_cache(maxsize=1)
 def _schema() -> dict[str, Any]:
-    import animus3d_io
-
-    with open(Path(animus3d_io.__file__).parent / "schemas" / SCHEMA_NAME, encoding="utf-8") as fh:
-        return json.load(fh)
+    return read_schema(SCHEMA_NAME)
 
 
 def check_manifest(data: Any, manifest: Path) -> None:
@@ -115,8 +113,8 @@ def _locate(path: Path) -> tuple[Path, Path]:
             plys = len(list(path.glob("*.ply")))
             raise FormatError(
                 f"no {MANIFEST} in this folder ({plys} .ply files found). A PLY sequence needs a manifest that "
-                f"lists its frames and their times; write {manifest} like this (schema: "
-                f"schemas/{SCHEMA_NAME}):\n{_template(path)}", path=path)
+                f"lists its frames and their times; write {manifest} like this (its JSON Schema ships with "
+                f"the package: animus3d_io/schemas/{SCHEMA_NAME}):\n{_template(path)}", path=path)
         return path, manifest
     return path.parent, path
 
@@ -178,7 +176,7 @@ def _first_diff(a: np.ndarray, b: np.ndarray) -> int:
 
 def _static_check(k: int, path: Path, frame: Splats, canon: Splats, varying: str) -> None:
     """A frame may move its splats but not change their SH or extras (BakedMotion cannot hold that)."""
-    what = None
+    what: tuple[str, int | None, str] | None = None
     if frame.sh.shape != canon.sh.shape:
         what = ("f_rest_*", None, f"SH degree {frame.sh_degree} differs from the canonical's {canon.sh_degree}")
     elif not np.array_equal(frame.sh, canon.sh):
@@ -194,17 +192,17 @@ def _static_check(k: int, path: Path, frame: Splats, canon: Splats, varying: str
         for name in canon.extras:
             a, b = frame.extras[name], canon.extras[name]
             if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
-                row = _first_diff(a, b) if a.shape == b.shape else None
-                what = (name, row, "extra property differs from the canonical's")
+                what = (name, _first_diff(a, b) if a.shape == b.shape else None,
+                        "extra property differs from the canonical's")
                 break
     if what is None:
         return
-    attribute, row, message = what
+    attribute, index, message = what
     message = (f"frame {k}: {message}; per-frame motion can change positions, rotations, scales and "
                "opacities only")
     if varying == "error":
         raise FormatError(message + " (read with varying='canonical' to keep the canonical's values)",
-                          path=path, element=ply.ELEMENT, index=row, attribute=attribute)
+                          path=path, element=ply.ELEMENT, index=index, attribute=attribute)
     warnings.warn(f"{path}: {message}; the canonical's values are kept", stacklevel=4)
 
 
@@ -354,13 +352,13 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     baked = asset.baked_motion()
     times = np.zeros(0) if baked is None else baked.times
     fps = _fps(asset.metadata, times)
-    if asset.motion is not None and not isinstance(asset.motion, BakedMotion):
+    if baked is not None and asset.motion is not None and not isinstance(asset.motion, BakedMotion):
         rate = f"{fps:g} fps" if fps else "irregular times"
         warnings.warn(f"{path}: the {asset.motion.kind!r} motion was baked to {baked.num_frames} frames "
                       f"({rate}) for the PLY sequence; the motion itself "
                       "is not stored", stacklevel=3)
     asset = ply.in_ply_frame(asset.replace(motion=baked), opts.frame)  # baked first: a baked motion turns exactly
-    baked, md = asset.motion, asset.metadata
+    baked, md = asset.baked_motion(), asset.metadata  # the baked frames, turned (baked_motion() returns them as is)
     manifest: dict[str, Any] = {
         "format": FORMAT_ID, "version": 1, "name": md.name, "fps": fps, "frame": md.frame.code,
         "color_space": md.color_space, "meters_per_unit": float(md.meters_per_unit), "canonical": CANONICAL,
@@ -378,6 +376,7 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     check_manifest(json.loads(text), path / MANIFEST)
     tmp = stage.reserve(path, directory=True)
     ply.write_splats(asset.splats, tmp / CANONICAL, md, ascii=ascii)
-    for k, entry in enumerate(progress(manifest["frames"], desc="writing frames", total=len(times))):
-        ply.write_splats(baked.frame(k, asset.splats), tmp / entry["file"], md, ascii=ascii)
+    if baked is not None:  # a static asset has no frames
+        for k, entry in enumerate(progress(manifest["frames"], desc="writing frames", total=len(times))):
+            ply.write_splats(baked.frame(k, asset.splats), tmp / entry["file"], md, ascii=ascii)
     (tmp / MANIFEST).write_text(text + "\n", encoding="utf-8")

@@ -53,7 +53,7 @@ def _bad_rows(values: np.ndarray, kind: str) -> np.ndarray:
     if kind == "scale":
         return ~finite | (rows < 0).any(axis=1)
     if kind == "opacity":
-        return ~((rows >= 0) & (rows <= 1)).all(axis=1)
+        return ~np.asarray(((rows >= 0) & (rows <= 1)).all(axis=1))
     raise ValueError(f"unknown check {kind!r}; known: {sorted(MESSAGES)}")
 
 

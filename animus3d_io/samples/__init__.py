@@ -55,7 +55,7 @@ def figure_splats(seed: int = 0, sh_degree: int = 1) -> Splats:
     ]
     means, sigmas, cols = zip(*(_part(rng, *p) for p in parts))
     means = np.concatenate(means)
-    n = means.shape[0]
+    n = int(means.shape[0])
     quats = rng.normal(size=(n, 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
     sh = np.zeros((n, (sh_degree + 1) ** 2, 3))

@@ -424,22 +424,23 @@ def _transform_parts(splats: Splats, motion: Motion | None, sim: Similarity) -> 
     new_motion = transform_motion(motion, sim)
     if motion is None or isinstance(motion, BakedMotion):
         return out, new_motion
-    wrapped = isinstance(motion, TransformedMotion)
-    inner = motion.inner if wrapped else motion
-    rewrapped = isinstance(new_motion, TransformedMotion) and new_motion.inner is inner
-    old_left = _quat_left_matrix(motion.sim.rotation) if wrapped else np.eye(4)
-    new_left = _quat_left_matrix(new_motion.sim.rotation) if rewrapped else np.eye(4)
+    wrapped = motion if isinstance(motion, TransformedMotion) else None
+    inner = motion if wrapped is None else wrapped.inner
+    rewrapped = new_motion if isinstance(new_motion, TransformedMotion) and new_motion.inner is inner else None
+    old_left = np.eye(4) if wrapped is None else _quat_left_matrix(wrapped.sim.rotation)
+    new_left = np.eye(4) if rewrapped is None else _quat_left_matrix(rewrapped.sim.rotation)
     # new_left · old_leftᵀ is ± the step's own quaternion matrix; − means the step's sign is wrong
     if float(np.sum((new_left @ old_left.T) * _quat_left_matrix(sim.rotation))) < 0:
         out = out.replace(quats=-out.quats)
-    if not wrapped:
+    if wrapped is None:
         pinned: _Pose | None = _Pose.of(splats)
     else:
-        pinned = motion.pin.inner if motion.pin is not None and motion.pin.outer.matches(splats) else None
+        pin = wrapped.pin
+        pinned = pin.inner if pin is not None and pin.outer.matches(splats) else None
     if pinned is None:
         return out, new_motion
-    if rewrapped:
-        return out, TransformedMotion(new_motion.inner, new_motion.sim, _Pin(pinned, _Pose.of(out)))
+    if rewrapped is not None:
+        return out, TransformedMotion(rewrapped.inner, rewrapped.sim, _Pin(pinned, _Pose.of(out)))
     return pinned.applied_to(out), new_motion  # back in the inner motion's frame: its own splats
 
 

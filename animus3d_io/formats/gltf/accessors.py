@@ -80,8 +80,9 @@ class AccessorReader:
             raise self._err(f"{kind}[{index}]", "must be a JSON object", type(item).__name__)
         return item
 
-    def buffer_view(self, index: int) -> tuple[memoryview, int | None]:
-        """The bytes of bufferView ``index`` and its byteStride (None when tightly packed)."""
+    def buffer_view(self, index: Any) -> tuple[memoryview, int | None]:
+        """The bytes of bufferView ``index`` (the JSON value as found, checked here) and its byteStride
+        (None when tightly packed)."""
         view = self._index("bufferViews", index)
         where = f"bufferViews[{index}]"
         b = view.get("buffer")

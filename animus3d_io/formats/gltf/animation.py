@@ -84,8 +84,8 @@ def morph_motion(base: PrimitiveData, targets: list[dict[str, np.ndarray]], time
         if all(d is None for d in ds):
             return None
         zero = np.zeros_like(value)
-        ds = [zero if d is None else d for d in ds]
-        return np.stack([_blend(value, ds, weights[k]) for k in range(times.shape[0])]).astype(np.float32)
+        filled = [zero if d is None else d for d in ds]
+        return np.stack([_blend(value, filled, weights[k]) for k in range(times.shape[0])]).astype(np.float32)
 
     quats = frames(ROTATION, base.quats_xyzw)
     scales = frames(SCALE, base.scales)

@@ -10,7 +10,7 @@ import numpy as np
 from ...activations import SH_C0
 from ...errors import FormatError
 from .accessors import NORMALIZED_DIVISORS, dequantize
-from .container import BinaryLayout
+from .container import BinaryLayout, LazyBlock
 from .names import BYTE, FLOAT, SHORT, UBYTE, USHORT
 
 _NP_TO_COMPONENT = {np.dtype("f4"): FLOAT, np.dtype("i1"): BYTE, np.dtype("u1"): UBYTE,
@@ -51,8 +51,8 @@ class DocumentBuilder:
         """Append an animation; returns its index."""
         return self._add("animations", animation)
 
-    def buffer_view(self, array: np.ndarray, stride: int | None = None, target: int | None = None) -> int:
-        """A bufferView over ``array``'s bytes (C order)."""
+    def buffer_view(self, array: np.ndarray | LazyBlock, stride: int | None = None, target: int | None = None) -> int:
+        """A bufferView over ``array``'s bytes (C order), or over a :class:`LazyBlock` written later."""
         offset, length = self.layout.add(array)
         view: dict[str, Any] = {"buffer": 0, "byteOffset": offset, "byteLength": length}
         if stride is not None:

@@ -12,6 +12,7 @@ import base64
 import json
 import struct
 from collections.abc import Callable, Iterator, Sequence
+from io import RawIOBase
 from pathlib import Path
 from typing import Any, BinaryIO
 from urllib.parse import quote, unquote, urlparse
@@ -45,7 +46,8 @@ def parse_glb(data: memoryview, path: Path) -> tuple[dict[str, Any], memoryview 
     if length > len(data):
         raise FormatError(f"header length runs past the end of the file ({len(data)} bytes)", path=path,
                           element="header", attribute="length", value=length)
-    pos, chunks = 12, []
+    pos = 12
+    chunks: list[tuple[int, memoryview]] = []
     while pos + 8 <= length:
         clen, ctype = struct.unpack_from("<II", data, pos)
         if pos + 8 + clen > length:
@@ -122,10 +124,16 @@ def load_buffers(doc: dict[str, Any], path: Path, glb_bin: memoryview | None) ->
                 raise FormatError(f"invalid base64 data: {exc}", path=path, element=where, attribute="uri") from exc
         else:
             target = resolve_uri(uri, path.parent, path, where)
-            if not target.is_file():
+            try:
+                found = target.is_file()
+                read = _read_writable(target).data if found else None
+            except OSError as exc:  # a name too long for the file system, no permission to read
+                raise FormatError(f"the buffer file cannot be read ({exc.strerror or exc})", path=path, element=where,
+                                  attribute="uri", value=uri) from None
+            if read is None:
                 raise FormatError("the buffer file does not exist", path=path, element=where, attribute="uri",
                                   value=uri)
-            data = memoryview(_read_writable(target))
+            data = read
         if len(data) < length:
             raise FormatError(f"byteLength is larger than the {len(data)} bytes the buffer holds", path=path,
                               element=where, attribute="byteLength", value=length)
@@ -142,13 +150,13 @@ def _read_writable(path: Path) -> np.ndarray:
     size = path.stat().st_size
     data = np.empty(size, np.uint8)
     with open(path, "rb", buffering=0) as fh:
-        got = _read_into(fh, memoryview(data))
+        got = _read_into(fh, data.data)
     if got != size:
         raise FormatError(f"read {got} of {size} bytes (the file changed while being read)", path=path)
     return data
 
 
-def _read_into(fh: BinaryIO, view: memoryview) -> int:
+def _read_into(fh: RawIOBase, view: memoryview) -> int:
     """Fill ``view`` from ``fh`` (an unbuffered read may return less than asked); bytes read."""
     got = 0
     while got < len(view):
@@ -163,7 +171,7 @@ def read_document(path: Path) -> tuple[dict[str, Any], list[memoryview]]:
     """``(json, buffers)`` of a ``.glb`` or ``.gltf`` file."""
     data = _read_writable(path)
     if bytes(data[:4]) == GLB_MAGIC:
-        doc, glb_bin = parse_glb(memoryview(data), path)
+        doc, glb_bin = parse_glb(data.data, path)
     else:
         doc, glb_bin = parse_json(data.tobytes(), path), None
     return doc, load_buffers(doc, path, glb_bin)
@@ -186,7 +194,7 @@ class LazyBlock:
         done = 0
         for chunk in self._chunks():
             c = np.ascontiguousarray(chunk)
-            fh.write(memoryview(c.reshape(-1).view(np.uint8)))
+            fh.write(c.reshape(-1).view(np.uint8).data)
             done += c.nbytes
         if done != self.nbytes:
             raise RuntimeError(f"lazy block wrote {done} bytes, {self.nbytes} were reserved")
@@ -225,7 +233,7 @@ class BinaryLayout:
             if isinstance(arr, LazyBlock):
                 arr.write_to(fh)
             else:
-                fh.write(memoryview(arr.reshape(-1).view(np.uint8)))
+                fh.write(arr.reshape(-1).view(np.uint8).data)
             pos = offset + arr.nbytes
         fh.write(b"\0" * (self.padded_size - pos))
 

@@ -10,13 +10,13 @@ against its JSON Schema and the document's indices.
 from __future__ import annotations
 
 import functools
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ...errors import FormatError, Problem
+from ...resources import read_schema
 from ...validate import QUAT_NORM_TOLERANCE
 from .accessors import COMPONENT_NAMES, AccessorReader, dequantize
 from .container import read_document
@@ -24,7 +24,6 @@ from .names import ALLOWED_COMPONENTS, KHR, OPACITY, ROTATION, SCALE, TYPES, VEN
 from .primitive import sh_degree_of
 from .reader import check_extensions
 
-_SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas" / "gltf"
 QUANTIZED_QUAT_TOLERANCE = {5126: QUAT_NORM_TOLERANCE, 5122: QUAT_NORM_TOLERANCE, 5120: 0.02}
 """| ‖q‖ − 1 | allowed per ROTATION component type: normalized bytes round each component by up to
 1/254, so their norm may be off by ~0.008."""
@@ -34,7 +33,7 @@ QUANTIZED_QUAT_TOLERANCE = {5126: QUAT_NORM_TOLERANCE, 5122: QUAT_NORM_TOLERANCE
 def _validator(name: str) -> Any:
     import jsonschema
 
-    schema = json.loads((_SCHEMA_DIR / name).read_text(encoding="utf-8"))
+    schema = read_schema(f"gltf/{name}")
     return jsonschema.Draft202012Validator(schema)
 
 
@@ -93,7 +92,8 @@ def primitive_problems(reader: AccessorReader, prim: dict[str, Any], where: str)
     mode = prim.get("mode", 4)
     if mode != 0:
         out.append(Problem(f"{where}.mode", None, mode, "a splat primitive must use mode 0 (POINTS)"))
-    attributes = prim.get("attributes") if isinstance(prim.get("attributes"), dict) else {}
+    found = prim.get("attributes")
+    attributes: dict[str, Any] = found if isinstance(found, dict) else {}
     for name in ("POSITION", ROTATION, SCALE, OPACITY):
         if name not in attributes:
             out.append(Problem(f"{where}.{name}", None, None, "required attribute is missing"))

@@ -355,6 +355,8 @@ def _read_foreign(reader: AccessorReader) -> SplatAsset:
     for node, world in found:
         mesh = doc["nodes"][node]["mesh"]
         prim = _splat_primitive(doc, mesh)
+        if prim is None:  # splat_nodes only lists nodes whose mesh has one
+            raise FormatError(f"no {KHR} primitive", path=path, element=f"meshes[{mesh}]")
         where = f"meshes[{mesh}].primitives"
         base = decode_primitive(reader, prim, where)
         motion = _read_morph(reader, prim, base, node, where, None) if len(found) == 1 else None

@@ -16,22 +16,17 @@ the one required instead of failing later with an ``AttributeError`` deep inside
 
 from __future__ import annotations
 
-from pathlib import Path
-
+from ...resources import schema_dir
 from .layout import MIN_USD_VERSION, check_usd_version
 
 check_usd_version()  # before anything touches the splat schema: a clear error on usd-core < 26.3
-
-
-def _schema_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "schemas" / "usd"
 
 
 def _register_schema_plugin() -> bool:
     """Register ``schemas/usd`` with USD's plugin registry; True when our schema is known after."""
     from pxr import Plug, Tf
 
-    directory = _schema_dir()
+    directory = schema_dir("usd")
     if (directory / "plugInfo.json").is_file():
         try:
             Plug.Registry().RegisterPlugins(str(directory))

@@ -6,8 +6,12 @@
   Times are ``code / timeCodesPerSecond``, or exactly the ``animus3d:times`` we wrote.
 - Float attributes are preferred over their half twins (``positionsh`` …) when both exist.
 - Refused with a located :class:`~animus3d_io.errors.FormatError`: a per-splat array whose
-  length differs from N at any time, an SH array whose length is not N·(d+1)², an SH degree
-  outside 0..3 or with time samples, time-sampled SH coefficients.
+  length differs from N at any time, an SH array whose length is not N·(d+1)² (at any time), an SH
+  degree outside 0..3 or with time samples.
+- Time-sampled SH coefficients (fourdgs's animated USD writes them) are read: every sample is
+  checked, and the asset keeps the SH of the canonical time for every frame (a baked motion holds
+  no per-frame colour), with a warning when samples differ from them (how many, the first time code,
+  the largest difference).
 - Values are checked as the PLY reader checks them (:mod:`animus3d_io.formats.value_checks`), at
   the default time and at every time sample, with the prim path, row and time code in the message:
   NaN or Inf anywhere, zero quaternions, σ < 0, α outside [0, 1]; so are ``timeCodesPerSecond``
@@ -42,7 +46,7 @@ from ..value_checks import check_metadata, check_values, unit_quats
 from . import layout as L
 from .fallback import read_points
 from .field_schema import has_field, read_field
-from .usdz import tf_message
+from .usdz import UNDECODABLE, tf_message, tf_text
 from .vtarrays import from_vt
 
 _TYPES = {
@@ -71,10 +75,35 @@ def open_stage(path: Path) -> Usd.Stage:
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
-        raise FormatError(f"USD cannot open the file ({str(exc).strip().splitlines()[-1]})", path=path) from exc
+        text = tf_text(exc).strip()
+        detail = text.splitlines()[-1] if text else UNDECODABLE
+        bad = first_non_utf8(path) if UNDECODABLE in text else None
+        if bad is not None:
+            line, offset, byte = bad
+            raise FormatError(f"USD cannot open the file: line {line}: byte 0x{byte:02x} at offset {offset} is "
+                              "not UTF-8; a usda layer is UTF-8 text", path=path) from exc
+        raise FormatError(f"USD cannot open the file ({detail})", path=path) from exc
     if stage is None:
         raise FormatError("USD cannot open the file", path=path)
     return stage
+
+
+def first_non_utf8(path: Path) -> tuple[int, int, int] | None:
+    """``(line, offset, byte)`` of the first byte of a text (usda) layer that is not UTF-8, or None.
+
+    None too for a binary layer (a crate or a package, whose bytes are not text) or one that cannot be read.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    if not data.startswith(b"#usda"):
+        return None
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return data.count(b"\n", 0, exc.start) + 1, exc.start, data[exc.start]
+    return None
 
 
 def guarded(path: Path, element: str | None, func: Any, *args: Any) -> Any:
@@ -159,6 +188,8 @@ class _Attr:
         return self.attr is not None
 
     def value(self, time: Usd.TimeCode) -> np.ndarray:
+        if self.attr is None:  # callers ask only for a present attribute
+            raise FormatError("missing", path=self.path, element=self.where, attribute=self.name)
         value = self.attr.Get(time)
         if not isinstance(value, self.vt_class):  # a layer can author another type than the schema's
             raise FormatError(f"holds a {type(value).__name__}, not the {self.type_name} the schema defines",
@@ -194,22 +225,51 @@ def _sh_degree(prim: Usd.Prim, where: str, path: Path) -> int:
 
 
 def _read_sh(prim: Usd.Prim, n: int, where: str, path: Path) -> np.ndarray:
-    sh_attr = _Attr(prim, L.SH_COEFFS)
+    sh_attr = _Attr(prim, L.SH_COEFFS, path)
     if not sh_attr.present:
         return np.zeros((n, 1, 3), np.float32)  # the schema's fallback: DC of (0.5, 0.5, 0.5)
     degree = _sh_degree(prim, where, path)
-    if sh_attr.codes:
-        raise FormatError("time-sampled SH coefficients are not supported (the asset shares SH over time)",
-                          path=path, element=where, attribute=sh_attr.name, value=sh_attr.codes[:4])
     k = (degree + 1) ** 2
-    flat = sh_attr.canonical()
+    sh = _sh_sample(sh_attr, sh_attr.canonical(), n, k, degree, where, path, None)
+    if sh_attr.codes:
+        _check_sh_samples(sh_attr, sh, n, k, degree, where, path)
+    return sh
+
+
+def _sh_sample(attr: _Attr, flat: np.ndarray, n: int, k: int, degree: int, where: str, path: Path,
+               code: float | None) -> np.ndarray:
+    """One SH value (the canonical, or one time sample) as ``[N, K, 3]``: N·K finite coefficients."""
+    at = "" if code is None else f"at time code {code:g}: "
     if flat.shape[0] != n * k:
-        raise FormatError(f"SH array holds {flat.shape[0]} coefficients; N·(d+1)² = {n}·{k} = {n * k} "
-                          f"for N={n} and degree {degree}", path=path, element=where, attribute=sh_attr.name,
+        raise FormatError(f"{at}SH array holds {flat.shape[0]} coefficients; N·(d+1)² = {n}·{k} = {n * k} "
+                          f"for N={n} and degree {degree}", path=path, element=where, attribute=attr.name,
                           value=flat.shape[0])
     sh = flat.reshape(n, k, 3)
-    check_values(sh, "finite", path=path, element=where, attribute=sh_attr.name)
+    check_values(sh, "finite", path=path, element=where, attribute=attr.name,
+                 at="" if code is None else f"time code {code:g}")
     return sh
+
+
+def _check_sh_samples(attr: _Attr, sh: np.ndarray, n: int, k: int, degree: int, where: str, path: Path) -> None:
+    """Time-sampled SH (fourdgs's animated USD has them): every sample is checked, the canonical's SH are kept.
+
+    A BakedMotion carries no per-frame colour, so the asset keeps the SH of the canonical time (the
+    default value, else the first sample) for every frame. Samples equal to it lose nothing; when some
+    differ, a warning says how many, the first such time code and the largest difference.
+    """
+    differ: list[float] = []
+    worst = 0.0
+    for code in attr.codes:
+        sample = _sh_sample(attr, attr.value(Usd.TimeCode(code)), n, k, degree, where, path, code)
+        if not np.array_equal(sample, sh):
+            differ.append(code)
+            worst = max(worst, float(np.abs(sample.astype(np.float64) - sh).max()))
+    if differ:
+        kept = "default value" if attr.has_default else f"first time sample (time code {attr.codes[0]:g})"
+        warnings.warn(f"{path}: {where}: {attr.name} is time-sampled and {len(differ)} of {len(attr.codes)} "
+                      f"samples differ from its {kept} (first at time code {differ[0]:g}, by up to {worst:.4g}); "
+                      f"a baked motion holds no per-frame colour, so every frame keeps the SH of the {kept}",
+                      stacklevel=8)
 
 
 def _read_extras(prim: Usd.Prim, n: int, where: str, path: Path) -> dict[str, np.ndarray]:
@@ -324,7 +384,8 @@ def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | 
 
 def _check_points(splats: Splats, motion: BakedMotion | None, codes: list[float], where: str, path: Path) -> None:
     """The value checks of a Points prim read as splats (its own attribute names in the messages)."""
-    arrays = [("points", "finite", splats.means, None), ("widths", "scale", splats.scales, None),
+    arrays: list[tuple[str, str, np.ndarray, float | None]] = [
+              ("points", "finite", splats.means, None), ("widths", "scale", splats.scales, None),
               ("primvars:displayOpacity", "opacity", splats.opacities, None),
               ("primvars:displayColor", "finite", splats.sh[:, 0], None)]
     if motion is not None:
@@ -334,9 +395,9 @@ def _check_points(splats: Splats, motion: BakedMotion | None, codes: list[float]
                 arrays.append(("widths", "scale", motion.scales[k], code))
             if motion.opacities is not None:
                 arrays.append(("primvars:displayOpacity", "opacity", motion.opacities[k], code))
-    for attribute, kind, values, code in arrays:
+    for attribute, kind, values, at_code in arrays:
         check_values(values, kind, path=path, element=where, attribute=attribute,
-                     at="" if code is None else f"time code {code:g}")
+                     at="" if at_code is None else f"time code {at_code:g}")
 
 
 def _stage_rates(stage: Usd.Stage, path: Path) -> tuple[float, float]:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from pxr import Sdf, Usd, UsdGeom, UsdValidation
 
 from ...errors import FormatError, Problem
@@ -44,7 +45,7 @@ EXTENT_RTOL = 1e-5
 """Relative slack (of the box size) when checking that an extent contains the splats."""
 
 
-def _first(mask: np.ndarray) -> int:
+def _first(mask: npt.ArrayLike) -> int:
     return int(np.argwhere(mask)[0][0])
 
 
@@ -152,6 +153,8 @@ class _PrimChecker:
             self.add(L.EXTENT, None, None, "missing: without an authored extent, bounding boxes of the prim are empty")
             return
         pos_attr, _ = self.attr(L.POSITIONS)
+        if pos_attr is None:  # run() reported missing positions and returned before checking the extent
+            return
         if pos_attr.GetNumTimeSamples() > 0 and attr.GetNumTimeSamples() == 0:
             self.add(L.EXTENT, None, None, "positions are time-sampled but the extent is not; author it per sample")
         if n == 0:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdVol, Vt
 
+from ..._version import __version__
 from ...asset import SplatAsset
 from ...atomic import SaveError, Stage
 from ...errors import FormatError
@@ -38,8 +39,6 @@ WHOLE_CODE_TOL = 1e-6
 
 
 def _writer_name() -> str:
-    from ... import __version__
-
     return f"animus3d_io {__version__}"
 
 
@@ -203,7 +202,7 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     extent_attr.Set(_extent_value(w.stored(canonical.means), half_ext))
 
     view = field_view(asset.motion)
-    if baked is not None:
+    if baked is not None and codes is not None:  # codes are baked's times, in time codes
         for k, code in enumerate(codes):
             tc = Usd.TimeCode(float(code))
             frame = baked.frame(k, canonical)

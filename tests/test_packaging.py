@@ -105,3 +105,22 @@ def test_a_wheel_carries_the_schemas_the_marker_files_and_the_commands(tmp_path)
     assert expected <= names, sorted(expected - names)
     entry_points = zipfile.ZipFile(wheel).read(f"animus3d-{animus3d_io.__version__}.dist-info/entry_points.txt")
     assert b"[animus3d.commands]" in entry_points and b"animate = animus3d_train.cli.commands:animate" in entry_points
+
+
+def _readme_test_command() -> str:
+    """The one-line command in the README's fenced block after "Run the tests:"."""
+    text = (ROOT / "README.md").read_text()
+    block = text.split("Run the tests:", 1)[1].split("```bash\n", 1)[1].split("\n```", 1)[0]
+    lines = [line for line in block.splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+def test_ci_runs_the_readme_s_test_command_word_for_word() -> None:
+    command = _readme_test_command()
+    installs, last = command.rsplit(" && ", 1)
+    assert last == "python -m pytest"
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert installs in ci, "the README's install steps are not a line of .ci/run"
+    assert "run_pytest python -m pytest" in ci
+    assert ci.index(installs) < ci.index("run_pytest python -m pytest")

@@ -109,10 +109,6 @@ class OptionError(FormatError, TypeError):
                            has_value=self._has_value, path=path)
 
 
-class NotMyFormat(Animus3DError):
-    """Raised by a reader's sniffing code to say "this file is not mine" (never a real failure)."""
-
-
 class UnknownFormatError(Animus3DError, ValueError):
     """No format in the table matches the file's bytes, its suffix or the requested name."""
 

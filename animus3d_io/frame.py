@@ -84,8 +84,6 @@ class CoordinateFrame:
 
 COLMAP = CoordinateFrame("RDF")
 GLTF = CoordinateFrame("RUB")
-USD_Y_UP = CoordinateFrame("RUB")
-USD_Z_UP = CoordinateFrame("RFU")
 
 
 def as_frame(value: CoordinateFrame | str) -> CoordinateFrame:

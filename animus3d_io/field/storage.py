@@ -15,8 +15,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..atomic import Stage, staged
 from ..errors import FormatError
 from ..json_text import loads as json_loads
@@ -225,8 +223,3 @@ def load_field(path: str | Path) -> MotionField:
     return field_from_bytes(data, str(path), config=side_config)
 
 
-def arrays_equal_bits(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> bool:
-    """True when both dicts hold the same names with bit-identical float32 arrays."""
-    return a.keys() == b.keys() and all(
-        x.dtype == b[k].dtype and x.shape == b[k].shape and x.tobytes() == b[k].tobytes() for k, x in a.items()
-    )

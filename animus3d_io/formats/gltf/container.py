@@ -11,7 +11,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from io import RawIOBase
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -285,7 +285,3 @@ def write_gltf(doc: dict[str, Any], layout: BinaryLayout, out: Path, bin_out: Pa
     out.write_bytes(_json_bytes(doc))
 
 
-def list_index(items: Sequence[Any], value: Any) -> int:
-    """Append ``value`` to a JSON list and return its index."""
-    items.append(value)  # type: ignore[attr-defined]
-    return len(items) - 1

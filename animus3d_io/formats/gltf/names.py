@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal, get_args
+from typing import Literal
 
 KHR = "KHR_gaussian_splatting"
 VENDOR = "ANIMUS3D_splat_asset"
@@ -10,13 +10,8 @@ VENDOR_VERSION = 1
 ROTATION = f"{KHR}:ROTATION"
 SCALE = f"{KHR}:SCALE"
 OPACITY = f"{KHR}:OPACITY"
-KERNELS = ("ellipse",)
-COLOR_SPACES = ("srgb_rec709_display", "lin_rec709_display")
-PROJECTIONS = ("perspective", "orthographic")
-SORTING_METHODS = ("cameraDistance", "zDepth")
 KNOWN_EXTENSIONS = frozenset({KHR, VENDOR, "KHR_mesh_quantization"})
 AnimationMode = Literal["morph", "flipbook"]
-ANIMATION_MODES: tuple[str, ...] = get_args(AnimationMode)
 SPLAT_TRANSFORM_AXES = "LUF"
 """What glTF's x, y, z hold when written with ``orientation="splat-transform"``: the asset turned
 180° about +Y from glTF's own placement (x left, y up, z forward, so its front faces −Z). From

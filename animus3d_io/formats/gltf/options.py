@@ -7,7 +7,7 @@ Parsing (from ``save(..., **options)`` Python values or ``--option KEY=VALUE`` s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import ClassVar, Literal
 
 from ...frame import CoordinateFrame
 from ...options import FormatOptions, bad_value
@@ -57,11 +57,6 @@ class GltfWriteOptions(FormatOptions):
         """``sh_degree`` is 0..3."""
         if self.sh_degree is not None and self.sh_degree not in (0, 1, 2, 3):
             raise bad_value(type(self), "sh_degree", self.sh_degree, "must be 0, 1, 2 or 3")
-
-    @staticmethod
-    def from_options(options: dict[str, Any]) -> GltfWriteOptions:
-        """Same as :meth:`GltfWriteOptions.parse` (kept for existing callers)."""
-        return GltfWriteOptions.parse(options)
 
 
 @dataclass(frozen=True)

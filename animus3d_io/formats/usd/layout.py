@@ -34,10 +34,8 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from typing import get_args
 
 from ...errors import MissingDependencyError
-from ..usd_options import ProjectionHint, SortingHint
 
 SPLAT_TYPE = "ParticleField3DGaussianSplat"
 POINTS_TYPE = "Points"
@@ -68,10 +66,6 @@ PER_SPLAT = (POSITIONS, ORIENTATIONS, SCALES, OPACITIES)
 UNIFORM_SPLAT_ATTRIBUTES = (SH_DEGREE, PROJECTION_HINT, SORTING_HINT, "orientation", "purpose", "doubleSided")
 """Uniform attributes of the splat prim: time samples on them are an error."""
 
-PROJECTION_MODES: tuple[str, ...] = get_args(ProjectionHint)
-"""The schema's ``projectionModeHint`` tokens (``perspective``, ``tangential``)."""
-SORTING_MODES: tuple[str, ...] = get_args(SortingHint)
-"""The schema's ``sortingModeHint`` tokens (``zDepth``, ``cameraDistance``, ``rayHitDistance``)."""
 
 # Our own attributes on the splat prim.
 TIMES_ATTR = f"{NAMESPACE}:times"

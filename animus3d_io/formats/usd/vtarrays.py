@@ -81,11 +81,6 @@ def from_vt(value: Any, type_name: str) -> np.ndarray:
     return arr.reshape(-1, *tail) if tail else arr.reshape(-1)
 
 
-def is_supported(type_name: str) -> bool:
-    """True when :func:`from_vt` can convert a value of ``type_name``."""
-    return type_name in _VT_BY_TYPE or type_name in ("quatf[]", "quath[]")
-
-
 EXTRA_TYPES = {
     np.dtype(np.float32): "float[]",
     np.dtype(np.float64): "double[]",

@@ -84,6 +84,17 @@ def test_resample_keeps_linear_motion_exact():
     assert r.quats is None and r.scales is None
 
 
+def test_the_end_of_the_range_is_a_frame_only_when_it_falls_on_the_grid():
+    """Documented in docs/motion_field.md ("Where a bake ends"): no frame is added or stretched."""
+    at8 = frame_times((0.0, 0.625), 8)
+    np.testing.assert_allclose(at8, np.arange(6) / 8)
+    assert at8[-1] == 0.625
+    at60 = frame_times((0.0, 0.625), 60)
+    assert len(at60) == 38 and at60[-1] == pytest.approx(37 / 60) and at60[-1] < 0.625
+    near = frame_times((0.0, 0.625 + 5e-10), 8)  # within 1e-9 s of a grid point: still the end
+    assert len(near) == 6
+
+
 def test_frame_times_include_the_end():
     np.testing.assert_allclose(frame_times((0.0, 1.0), 30), np.arange(31) / 30)
     assert len(frame_times((0.0, 0.99), 10)) == 10

@@ -118,6 +118,32 @@ def restore_rng(generator: torch.Generator, tensors: dict[str, torch.Tensor], me
     random.setstate((p["version"], tuple(p["state"]), p["gauss_next"]))
 
 
+def check_restorable(folder: Path, data: CheckpointData) -> None:
+    """Refuse random states that :func:`restore_rng` cannot restore, before anything is restored.
+
+    Each state is set on a fresh generator of its kind (torch, numpy, Python), so this changes nothing;
+    a checkpoint without ``"rng"`` in its JSON is left to the caller's own check.
+
+    Raises:
+        CheckpointError: a state is missing, of the wrong type or size; the message names the file.
+    """
+    rng = data.meta.get("rng")
+    if not isinstance(rng, dict):
+        return
+    try:
+        torch.Generator().set_state(data.tensors["rng.generator"])
+        torch.Generator().set_state(data.tensors["rng.torch"])
+        n = rng["numpy"]
+        keys = data.tensors["rng.numpy_keys"].numpy().astype(np.uint32)
+        np.random.RandomState().set_state((n["kind"], keys, n["pos"], n["has_gauss"], n["cached_gaussian"]))
+        p = rng["python"]
+        random.Random().setstate((p["version"], tuple(p["state"]), p["gauss_next"]))
+    except (KeyError, TypeError, ValueError, OverflowError, IndexError, AttributeError, RuntimeError) as exc:
+        raise CheckpointError(
+            f"{folder / 'state.json'}: 'rng': the saved random states cannot be restored ({type(exc).__name__}: {exc})"
+        ) from None
+
+
 def optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], list[dict[str, Any]]]:
     """AdamW state as ``optim.<param index>.<key>`` tensors plus the JSON param groups."""
     sd = optimizer.state_dict()
@@ -183,8 +209,8 @@ def _latest_folder(latest: Path) -> Path:
     """The checkpoint folder ``latest.json`` names, confined to the folder holding it."""
     try:
         pointer = json.loads(latest.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{latest}: unreadable: {exc}") from None
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError: undecodable, not JSON, a 5000-digit int
+        raise CheckpointError(f"{latest}: unreadable: {type(exc).__name__}: {exc}") from None
     if not isinstance(pointer, dict) or "checkpoint" not in pointer:
         raise CheckpointError(f"{latest}: expected an object with a 'checkpoint' name, found {pointer!r}")
     name = pointer["checkpoint"]
@@ -202,7 +228,14 @@ def _latest_folder(latest: Path) -> Path:
             "(no path separators, no '..')"
         )
     folder = latest.parent / name
-    if not folder.is_dir() or folder.resolve().parent != latest.parent.resolve():
+    try:
+        inside = folder.is_dir() and folder.resolve().parent == latest.parent.resolve()
+    except OSError as exc:  # a name too long for the file system, a loop of links
+        shown = name if len(name) <= 80 else f"{name[:40]}…({len(name)} characters)"
+        raise CheckpointError(
+            f"{latest}: 'checkpoint' is {shown!r}: not a usable folder name ({exc.strerror or exc})"
+        ) from None
+    if not inside:
         raise CheckpointNotFoundError(f"{latest}: names checkpoint {name!r}, but there is no folder {folder}")
     return folder
 
@@ -275,6 +308,7 @@ def select_checkpoint(
             data = read_checkpoint(folder)
             if check is not None:
                 check(folder, data)
+            check_restorable(folder, data)
         except CheckpointError as exc:
             failures.append((folder, str(exc)))
             continue
@@ -319,7 +353,7 @@ def read_checkpoint(folder: Path) -> CheckpointData:
         meta = json.loads(state.read_text())
     except OSError as exc:
         raise CheckpointError(f"{state}: unreadable: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # undecodable, not JSON, nested too deep, a 5000-digit int
         raise CheckpointError(f"{state}: not valid JSON: {exc}") from None
     if not isinstance(meta, dict):
         raise CheckpointError(f"{state}: expected a JSON object, found {type(meta).__name__}")

@@ -349,5 +349,13 @@ class RunConfig:
 
     @staticmethod
     def load(path: Path) -> RunConfig:
-        """Read a ``config.json`` written by :meth:`save`."""
-        return RunConfig.from_json(json.loads(Path(path).read_text()))
+        """Read a ``config.json`` written by :meth:`save`.
+
+        Raises:
+            ValueError: the file is not such a config; the message names it (also for a value of the
+                wrong type, a number too large or JSON nested too deep, which raise other errors inside).
+        """
+        try:
+            return RunConfig.from_json(json.loads(Path(path).read_text()))
+        except (TypeError, KeyError, AttributeError, IndexError, OverflowError, RecursionError) as exc:
+            raise ValueError(f"{path}: not a run config: {type(exc).__name__}: {exc}") from None

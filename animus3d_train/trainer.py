@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import random
+import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from animus3d_io.field import bounds_for
 from . import checkpoint as ckpt
 from .cameras import evaluation_orbit, sample_orbit
 from .config import RunConfig
+from .eta import LONG_STAGE_SECONDS, StageClock
 from .guidance import compute_guidance, timestep_at
 from .media import tile_views, write_gif
 from .motion_field import TorchMotionField
@@ -63,7 +65,6 @@ class TrainResult:
     steps: int
     seconds: float
     preview: Path | None = None
-    extras: dict[str, Any] = field(default_factory=dict)
 
 
 def deform(field_module: TorchMotionField, canonical: SplatTensors, times: torch.Tensor) -> SplatTensors:
@@ -127,6 +128,7 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.quiet = quiet
         self.refine = refine
+        self.long_stage_seconds = LONG_STAGE_SECONDS
         tc = config.train
         if tc.threads > 0:
             torch.set_num_threads(tc.threads)
@@ -236,10 +238,12 @@ class Trainer:
             return self.static_video(cams), cams
 
         bar = self._bar(tc.adapter_iters, 0, "stage 1: static adapter")
+        clock = self._clock("stage 1 (static adapter)", tc.adapter_iters, "--adapter-iters", bar)
 
         def log(step: int, terms: dict[str, float]) -> None:
             if step % tc.log_every == 0 or step == tc.adapter_iters - 1:
                 self._log({"stage": 1, "step": step, **terms})
+            clock.step_done(step + 1)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix({"loss_diff": f"{terms.get('loss_diff', float('nan')):.4g}"})
@@ -265,6 +269,17 @@ class Trainer:
             "prior": self.config.prior,
         }
         return save_adapter_file(self.run_dir / ADAPTER_FILE, self.prior.adapter_state(), meta)
+
+    def _clock(self, stage: str, steps: int, flag: str, bar: Any) -> StageClock:
+        """The stage's clock: after its first step, a stage estimated over ``LONG_STAGE_SECONDS`` says so
+        (above the progress bar; to stderr when quiet)."""
+        def notice(text: str) -> None:
+            if bar is not None:
+                bar.write(text, file=sys.stderr)
+            else:
+                print(text, file=sys.stderr)
+
+        return StageClock(stage, steps, self.device.type, flag, notice, threshold=self.long_stage_seconds)
 
     def _bar(self, total: int, initial: int, desc: str) -> Any:
         if self.quiet or total <= initial:
@@ -314,8 +329,11 @@ class Trainer:
         tc = self.config.train
         end = tc.iters if stop_after is None else min(tc.iters, int(stop_after))
         bar = self._bar(end, self.step, "stage 2: motion score distillation")
+        clock = self._clock("stage 2 (motion score distillation)", end - self.step, "--iters", bar)
+        first = self.step
         while self.step < end:
             record = self.train_step()
+            clock.step_done(self.step - first)
             if record["step"] % tc.log_every == 0 or self.step == end:
                 self._log(record)
             if bar is not None:
@@ -423,8 +441,8 @@ class Trainer:
             )
         try:
             saved = RunConfig.from_json(json.loads((folder / "config.json").read_text()))
-        except (OSError, ValueError, TypeError, KeyError) as exc:
-            raise ckpt.CheckpointError(f"{folder / 'config.json'}: unreadable: {exc}") from None
+        except (OSError, ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError) as exc:
+            raise ckpt.CheckpointError(f"{folder / 'config.json'}: unreadable: {type(exc).__name__}: {exc}") from None
         data.meta["_config"] = saved
 
     def load_checkpoint(self, path: Path) -> Path:
@@ -435,13 +453,14 @@ class Trainer:
 
         Raises:
             animus3d_train.checkpoint.CheckpointError: no checkpoint there verifies.
-            ValueError: the checkpoint's config differs from this run's.
+            animus3d_train.checkpoint.CheckpointError: the checkpoint's config differs from this run's (also a
+                ``ValueError``, as it was before).
         """
         folder, data = ckpt.select_checkpoint(path, check=self._check_checkpoint)
         saved = data.meta.pop("_config")
         if saved.to_json() != self.config.to_json():
             changed = [k for k, v in saved.to_json().items() if self.config.to_json().get(k) != v]
-            raise ValueError(
+            raise ckpt.CheckpointError(
                 f"{folder}: the checkpoint's config differs from this run's in {changed}; "
                 "resume with the same settings (see its config.json)"
             )

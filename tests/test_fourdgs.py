@@ -676,10 +676,13 @@ def test_a_future_version_is_detected_as_ours_and_named(tmp_path):
     [
         ({"varying": "keep"}, "value 'keep': 4dgs option varying: must be one of ['canonical', 'error']"),
         (
-            {"frame": "XYZ"},
-            "value 'XYZ': 4dgs option frame: expected a coordinate frame code such as RDF or RUB or none",
+            {"assume_frame": "XYZ"},
+            "value 'XYZ': 4dgs option assume_frame: expected a coordinate frame code such as RDF or RUB or none",
         ),
-        ({"frames": "RUB"}, "unknown 4dgs reader option(s) ['frames'] (frames='RUB'; did you mean 'frame'?)"),
+        (
+            {"assume_frames": "RUB"},
+            "unknown 4dgs reader option(s) ['assume_frames'] (assume_frames='RUB'; did you mean 'assume_frame'?)",
+        ),
     ],
 )
 def test_reader_options_are_checked(options, message, tmp_path):
@@ -689,14 +692,15 @@ def test_reader_options_are_checked(options, message, tmp_path):
         animus3d_io.load(path, **options)
     text = str(caught.value)
     assert text.startswith(f"{path}: {message}") and text.endswith(
-        "; valid 4dgs reader options: frame (frame|none, default none), varying (canonical|error, default canonical)"
+        "; valid 4dgs reader options: assume_frame (frame|none, default none), varying (canonical|error, default "
+        "canonical)"
     )
 
 
 def test_frame_option_overrides_and_validate_and_info_hooks(tmp_path):
     path = tmp_path / "o.4dgs"
     path.write_bytes(_kd_bytes(tmp_path))
-    assert _load_quiet(path, frame="RUB").metadata.frame.code == "RUB"
+    assert _load_quiet(path, assume_frame="RUB").metadata.frame.code == "RUB"
     assert F.validate_file(path) == []
     rows = F.describe(path)
     assert rows["4dgs model"] == "keyframe-delta, 8 gaussian ids, 0.125 s, SH degree 0"

@@ -83,7 +83,7 @@ def test_round_trip(tmp_path: Path, seed: int, degree: int, frames: int, changin
     back = animus3d_io.load(out)
     assert back.metadata.frame.code == "RUB"  # the reader says it returns glTF's frame
     assert_round_trip(back, convert_frame(asset, "RUB"))
-    source = animus3d_io.load(out, frame="source")
+    source = animus3d_io.load(out, to_frame="source")
     assert source.metadata.frame.code == frame
     assert_round_trip(source, asset)
 
@@ -196,7 +196,7 @@ def test_quantization_tolerances(tmp_path: Path, opts: dict, quat_tol: float, un
     asset = asset.replace(splats=asset.splats.replace(scales=asset.splats.scales * 0.9))
     out = tmp_path / "q.glb"
     animus3d_io.save(asset, out, animation="morph", **opts)  # the tolerances of morph frames (float deltas)
-    back = animus3d_io.load(out, frame="source")
+    back = animus3d_io.load(out, to_frame="source")
     assert_round_trip(back, asset, quat_tol=quat_tol, unit_tol=unit_tol)
     assert gltf.validate_file(out) == []
 
@@ -213,7 +213,7 @@ def test_quantized_scale_refuses_sigma_above_one(tmp_path: Path) -> None:
 def test_sh_degree_cap_and_options(tmp_path: Path) -> None:
     asset = make_asset(7, degree=3, frames=0)
     animus3d_io.save(asset, tmp_path / "c.glb", sh_degree="1", color_fallback="false")
-    back = animus3d_io.load(tmp_path / "c.glb", frame="source")
+    back = animus3d_io.load(tmp_path / "c.glb", to_frame="source")
     assert back.splats.sh_degree == 1
     np.testing.assert_allclose(back.splats.sh, asset.splats.sh[:, :4], atol=2e-6)  # bands rotate separately
     doc, _ = read_document(tmp_path / "c.glb")
@@ -307,7 +307,7 @@ def test_field_motion_round_trip(tmp_path: Path) -> None:
                                                                      time_range=config.time_range))
     out = tmp_path / "field.glb"
     animus3d_io.save(asset, out)
-    back = animus3d_io.load(out, frame="source")
+    back = animus3d_io.load(out, to_frame="source")
     assert back.motion.kind == "field"
     for name, arr in field.arrays.items():
         np.testing.assert_array_equal(back.motion.field.arrays[name], arr)  # bit-exact float32
@@ -368,7 +368,7 @@ def test_cli_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert main(["--quiet", "convert", str(src), str(out), "--frame", "RFU", "--option", "animation=flipbook",
                  "--option", "rotation=short"]) == 0
     assert "frame RUB → RFU" in capsys.readouterr().out
-    back = animus3d_io.load(out, frame="source")
+    back = animus3d_io.load(out, to_frame="source")
     assert back.metadata.frame.code == "RFU" and gltf.describe(out)["animation"] == "flipbook, 2 frames"
     assert_round_trip(convert_frame(back, "RDF"), asset, quat_tol=1e-7)
     assert main(["convert", str(src), str(tmp_path / "bad.glb"), "--option", "animation=video"]) == 1
@@ -388,7 +388,7 @@ def test_negative_frame_times_are_shifted_and_recovered(tmp_path: Path, mode: st
     times = doc["accessors"][doc["animations"][0]["samplers"][0]["input"]]
     assert times["min"] == [0.0]  # glTF keyframe times start at 0 or later
     assert doc["extensions"]["ANIMUS3D_splat_asset"]["animation"]["timeShift"] == -0.5
-    back = animus3d_io.load(out, frame="source")
+    back = animus3d_io.load(out, to_frame="source")
     np.testing.assert_array_equal(back.motion.times, asset.motion.times)
     assert gltf.validate_file(out) == []
 

@@ -4,7 +4,7 @@ By default the asset is placed as glTF defines (+Y up, its front facing +Z): an 
 is turned 180° about X. ``orientation="splat-transform"`` turns that result a further 180° about
 +Y, which for RDF data is splat-transform's 180° turn about Z. These tests hold the numbers to
 exactly that turn (positions, quaternions, SH of every degree, baked frames), check that scales,
-opacities and times do not change, and that ``frame="source"`` reads the asset back. That the
+opacities and times do not change, and that ``to_frame="source"`` reads the asset back. That the
 result equals the GLB splat-transform itself writes is in ``tests/test_other_tools_fixtures.py``;
 what three.js and Babylon.js show of both is in ``tests/test_web_renderers.py``.
 """
@@ -93,8 +93,8 @@ def test_animated_frames_turn_alike_and_source_reads_back(tmp_path: Path, animat
     _same_rotation(bs.quats, transform_quats(bd.quats, RY))
     np.testing.assert_array_equal(bs.scales, bd.scales)
     np.testing.assert_array_equal(bs.opacities, bd.opacities)
-    back = animus3d_io.load(tmp_path / "s.glb", frame="source")  # undoes the turn, then RUB → RDF
-    again = animus3d_io.load(tmp_path / "d.glb", frame="source")
+    back = animus3d_io.load(tmp_path / "s.glb", to_frame="source")  # undoes the turn, then RUB → RDF
+    again = animus3d_io.load(tmp_path / "d.glb", to_frame="source")
     assert back.metadata.frame.code == "RDF"
     np.testing.assert_array_equal(back.splats.means, again.splats.means)
     np.testing.assert_array_equal(back.splats.sh, again.splats.sh)
@@ -126,7 +126,7 @@ def test_a_motion_field_reads_back_to_its_source(tmp_path: Path) -> None:
     np.testing.assert_allclose(
         glb.motion.to_baked(glb.splats, want.times).offsets, want.offsets * [-1, -1, 1], atol=1e-5
     )
-    back = animus3d_io.load(tmp_path / "f.glb", frame="source")
+    back = animus3d_io.load(tmp_path / "f.glb", to_frame="source")
     np.testing.assert_allclose(back.motion.to_baked(back.splats, want.times).offsets, want.offsets, atol=1e-5)
 
 

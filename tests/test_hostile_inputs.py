@@ -715,6 +715,7 @@ CLI_CASES = [  # (command, file, message, in a child process: the file crashed t
     ("info", lambda tmp: CRASHER, r"USD parser crashed \(signal 11, SIGSEGV\)", True),
     ("validate", lambda tmp: CRASHER, r"USD parser crashed \(signal 11, SIGSEGV\)", True),
     ("convert", lambda tmp: CRASHER, r"USD parser crashed \(signal 11, SIGSEGV\)", True),
+    ("bake", lambda tmp: CRASHER, r"USD parser crashed \(signal 11, SIGSEGV\)", True),
     ("info", deep_usda, r"line 3: brackets .* nest deeper than 1000 levels", True),
     ("info", lambda tmp: DATA / "crate_corrupt_value.usdz", r"USD failed while reading the stage's values", False),
     ("info", _ply_non_ascii, r"row 1: byte 0xe9 at offset \d+ is not ASCII", False),
@@ -730,7 +731,8 @@ def test_the_cli_prints_one_located_line_and_no_traceback(tmp_path: Path, capsys
                                                          command: str, build: Callable, match: str,
                                                          child: bool) -> None:
     path = build(tmp_path)
-    argv = ["--quiet", command, str(path)] + ([str(tmp_path / "out.ply")] if command == "convert" else [])
+    argv = ["--quiet", command, str(path)] + ([str(tmp_path / "out.ply")] if command in ("convert", "bake") else [])
+    argv += ["--fps", "24"] if command == "bake" else []
     if child:  # the real command, which forks its reader before importing pxr
         result = subprocess.run([sys.executable, "-m", "animus3d_io", *argv], cwd=REPO, capture_output=True,
                                 text=True, timeout=120)

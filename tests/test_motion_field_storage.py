@@ -21,7 +21,16 @@ from hypothesis import strategies as st
 import animus3d_io
 from animus3d_io import Metadata, SplatAsset
 from animus3d_io.errors import FormatError
-from animus3d_io.field import FieldMotion, GridConfig, MLPConfig, MotionField, MotionFieldConfig, load_field, save_field
+from animus3d_io.field import (
+    FieldMotion,
+    GridConfig,
+    MLPConfig,
+    MotionField,
+    MotionFieldConfig,
+    field_view,
+    load_field,
+    save_field,
+)
 from animus3d_io.field.storage import METADATA_KEY, field_from_bytes, field_to_bytes
 
 from .strategies import random_splats
@@ -193,30 +202,35 @@ def _field_asset(n=10) -> SplatAsset:
     return SplatAsset(random_splats(0, n, **IN_TINY_BOUNDS), FieldMotion(field), Metadata(name="walk", fps=8.0))
 
 
-def test_bake_command_rebakes_at_the_requested_rate(monkeypatch, capsys):
+def test_bake_command_rebakes_at_the_requested_rate(tmp_path, capsys):
+    """Real files in and out: the command reads as info/validate/convert do (USD in a child process)."""
     from animus3d_io.cli import bake as bake_cmd
 
-    saved = {}
-    monkeypatch.setattr(bake_cmd, "load", lambda path, format=None: _field_asset())
-    monkeypatch.setattr(bake_cmd, "save", lambda asset, path, format=None: saved.update(asset=asset) or [Path(path)])
-    assert bake_cmd.run(Namespace(input=Path("in.usda"), output=Path("out.usda"), fps=30.0, frames=None,
-                                  format=None, input_format=None)) == 0
-    out = saved["asset"]
-    assert out.motion.baked.num_frames == 61 and out.metadata.fps == 30.0
+    source = tmp_path / "in.glb"
+    animus3d_io.save(_field_asset(), source)
+    out = tmp_path / "out.glb"
+    assert bake_cmd.run(Namespace(input=source, output=out, fps=30.0, frames=None, format=None,
+                                  input_format=None)) == 0
     assert "baked 61 frames" in capsys.readouterr().out
-    assert out.motion.cache_problems(out.splats) == []
-    assert bake_cmd.run(Namespace(input=Path("in.usda"), output=Path("out.usda"), fps=None, frames=31,
-                                  format=None, input_format=None)) == 0
-    assert saved["asset"].motion.baked.num_frames == 31 and saved["asset"].metadata.fps == 15.0
+    back = animus3d_io.load(out)
+    view = field_view(back.motion)
+    assert view is not None and view.motion.baked.num_frames == 61 and back.metadata.fps == 30.0
+    assert view.cache_problems(back.splats) == []
+    assert bake_cmd.run(Namespace(input=source, output=out, fps=None, frames=31, format=None,
+                                  input_format=None)) == 0
+    back = animus3d_io.load(out)
+    assert field_view(back.motion).motion.baked.num_frames == 31 and back.metadata.fps == 15.0
 
 
-def test_bake_command_refuses_an_asset_without_a_field(monkeypatch, capsys):
+def test_bake_command_refuses_an_asset_without_a_field(tmp_path, capsys):
     from animus3d_io.cli import bake as bake_cmd
 
-    monkeypatch.setattr(bake_cmd, "load", lambda path, format=None: _field_asset().replace(motion=None))
-    assert bake_cmd.run(Namespace(input=Path("in.ply"), output=Path("o.ply"), fps=30.0, frames=None,
+    source = tmp_path / "in.ply"
+    animus3d_io.save(_field_asset().replace(motion=None), source)
+    assert bake_cmd.run(Namespace(input=source, output=tmp_path / "o.ply", fps=30.0, frames=None,
                                   format=None, input_format=None)) == 1
     assert "in.ply: holds no motion field (its motion is static)" in capsys.readouterr().err
+    assert not (tmp_path / "o.ply").exists()
 
 
 # ---------------------------------------------------------------------------------- through USD / glTF

@@ -30,10 +30,10 @@ from tests.strategies import random_asset
 BOOL = "expected a boolean: true/false, yes/no, on/off or 1/0"
 VALID = {
     ("ply", "writer"): "valid PLY writer options: ascii (bool, default false), frame (RDF|asset, default RDF)",
-    ("ply", "reader"): "valid PLY reader options: frame (frame|none, default none)",
+    ("ply", "reader"): "valid PLY reader options: assume_frame (frame|none, default none)",
     ("ply-sequence", "writer"): ("valid PLY sequence writer options: ascii (bool, default false), frame "
                                  "(RDF|asset, default RDF)"),
-    ("ply-sequence", "reader"): ("valid PLY sequence reader options: frame (frame|none, default none), "
+    ("ply-sequence", "reader"): ("valid PLY sequence reader options: assume_frame (frame|none, default none), "
                                  "varying (error|canonical, default error)"),
     ("usd", "writer"): ("valid USD writer options: half (bool, default false), fallback (bool, default true), "
                         "up_axis (Y|Z|none, default none), projection_hint (perspective|tangential, default "
@@ -47,7 +47,7 @@ VALID = {
                          "(float|ushort|ubyte, default float), sh_degree (int|none, default none), buffer "
                          "(external|embedded, default external), color_fallback (bool, default true), "
                          "orientation (gltf|splat-transform, default gltf)"),
-    ("gltf", "reader"): "valid glTF reader options: frame (source|frame|none, default none)",
+    ("gltf", "reader"): "valid glTF reader options: source_frame (bool, default false)",
     ("fourdgs", "writer"): ("valid 4dgs writer options: profile (fine|default|coarse, default fine), keyframe_every "
                             "(int, default 8), delta_mode (chained|keyframe, default chained), on_loss (warn|error, "
                             "default warn)"),
@@ -69,10 +69,11 @@ MALFORMED: list[tuple[str, str, str, dict[str, Any], str]] = [
     ("ply", "writer", "bad enum", {"frame": "RUB"}, "value 'RUB': PLY option frame: must be one of ['RDF', 'asset']"),
     ("ply", "reader", "unknown key", {"varying": "error"},
      "unknown PLY reader option(s) ['varying'] (varying='error')"),
-    ("ply", "reader", "bad frame", {"frame": "XYZ"},
-     f"value 'XYZ': PLY option frame: expected a coordinate frame code such as RDF or RUB or none ({FRAME_CODE})"),
-    ("ply", "reader", "wrong type", {"frame": 3},
-     "value 3: PLY option frame: expected a coordinate frame code such as RDF or RUB or none (got int)"),
+    ("ply", "reader", "bad frame", {"assume_frame": "XYZ"},
+     f"value 'XYZ': PLY option assume_frame: expected a coordinate frame code such as RDF or RUB or none "
+     f"({FRAME_CODE})"),
+    ("ply", "reader", "wrong type", {"assume_frame": 3},
+     "value 3: PLY option assume_frame: expected a coordinate frame code such as RDF or RUB or none (got int)"),
     ("ply-sequence", "writer", "unknown key", {"asci": "yes"},
      "unknown PLY sequence writer option(s) ['asci'] (asci='yes'; did you mean 'ascii'?)"),
     ("ply-sequence", "writer", "bad bool", {"ascii": "ja"}, f"value 'ja': PLY sequence option ascii: {BOOL}"),
@@ -107,10 +108,9 @@ MALFORMED: list[tuple[str, str, str, dict[str, Any], str]] = [
      "value 1.5: glTF option sh_degree: expected an integer or none (got float)"),
     ("gltf", "writer", "wrong type", {"rotation": 16},
      "value 16: glTF option rotation: must be one of ['float', 'short', 'byte'] (got int)"),
-    ("gltf", "reader", "unknown key", {"frames": "RUB"},
-     "unknown glTF reader option(s) ['frames'] (frames='RUB'; did you mean 'frame'?)"),
-    ("gltf", "reader", "bad frame", {"frame": "XYZ"},
-     "value 'XYZ': glTF option frame: expected 'source' or a coordinate frame code such as RDF or RUB or none"),
+    ("gltf", "reader", "unknown key", {"source_frames": "yes"},
+     "unknown glTF reader option(s) ['source_frames'] (source_frames='yes'; did you mean 'source_frame'?)"),
+    ("gltf", "reader", "bad bool", {"source_frame": "maybe"}, f"value 'maybe': glTF option source_frame: {BOOL}"),
     ("fourdgs", "writer", "unknown key", {"profil": "fine"},
      "unknown 4dgs writer option(s) ['profil'] (profil='fine'; did you mean 'profile'?)"),
     ("fourdgs", "writer", "bad enum", {"delta_mode": "both"},
@@ -254,10 +254,12 @@ def test_usd_bake_xform_string_false_does_not_bake(tmp_path):
 
 
 def test_reader_options_from_strings(files):
-    assert animus3d_io.load(files["ply"], frame="rub").metadata.frame.code == "RUB"
-    assert animus3d_io.load(files["gltf"], frame="source").metadata.frame.code == _asset().metadata.frame.code
-    assert animus3d_io.load(files["gltf"], frame=CoordinateFrame("RFU")).metadata.frame.code == "RFU"
-    assert animus3d_io.load(files["ply-sequence"], varying="CANONICAL", frame="RUB").metadata.frame.code == "RUB"
+    assert animus3d_io.load(files["ply"], assume_frame="rub").metadata.frame.code == "RUB"
+    assert animus3d_io.load(files["gltf"], to_frame="source").metadata.frame.code == _asset().metadata.frame.code
+    assert animus3d_io.load(files["gltf"], source_frame="yes").metadata.frame.code == _asset().metadata.frame.code
+    assert animus3d_io.load(files["gltf"], to_frame=CoordinateFrame("RFU")).metadata.frame.code == "RFU"
+    assert animus3d_io.load(files["ply-sequence"], varying="CANONICAL",
+                            assume_frame="RUB").metadata.frame.code == "RUB"
     assert animus3d_io.load(files["usd"], bake_xform="no", prim_path="None").count == 6  # "none" is None
 
 

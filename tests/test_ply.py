@@ -258,7 +258,7 @@ def test_frame_and_colour_space_comments(tmp_path: Path, rng) -> None:
     got = animus3d_io.load(path)
     assert (got.metadata.frame.code, got.metadata.color_space, got.metadata.meters_per_unit, got.metadata.name) == (
         "RUB", "lin_rec709_display", 0.01, 'walk "1"\nb')
-    assert animus3d_io.load(path, frame="RFU").metadata.frame.code == "RFU"  # the caller knows better
+    assert animus3d_io.load(path, assume_frame="RFU").metadata.frame.code == "RFU"  # the caller knows better
     foreign = tmp_path / "foreign.ply"
     _plyfile_write(foreign, _raw_columns(asset.splats))
     assert animus3d_io.load(foreign).metadata.frame.code == "RDF"

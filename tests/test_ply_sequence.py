@@ -135,7 +135,7 @@ def test_canonical_may_be_omitted_and_frame_overridden(tmp_path: Path) -> None:
     del data["canonical"]
     (folder / "canonical.ply").unlink()
     (folder / "sequence.json").write_text(json.dumps(data))
-    got = animus3d_io.load(folder, frame="RUB")
+    got = animus3d_io.load(folder, assume_frame="RUB")
     assert got.metadata.frame.code == "RUB"
     np.testing.assert_array_equal(got.motion.offsets[0], 0.0)  # the first frame is the canonical
 

@@ -21,7 +21,7 @@ def option_lines(entry: FormatEntry) -> list[str]:
     """
     lines = []
     for role, label in (("write", "write options (convert --option KEY=VALUE, save(..., KEY=VALUE))"),
-                        ("read", "read options (load(..., KEY=VALUE))")):
+                        ("read", "read options (load(..., KEY=VALUE); every format also takes to_frame=CODE|source)")):
         cls = entry.options_class(role)
         specs = [] if cls is None else cls.specs()
         lines.append(f"    {label}:" + ("" if specs else " none"))

@@ -184,12 +184,14 @@ def sniff(head: bytes, path: Path) -> bool:
 
 
 # ----------------------------------------------------------------------------------- reading
-def read(path: str | Path, *, frame: CoordinateFrame | str | None = None, varying: str = "canonical") -> SplatAsset:
+def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None,
+         varying: str = "canonical") -> SplatAsset:
     """Read a ``.4dgs`` file (keyframe-delta, or a static gaussian-birth scene).
 
     Args:
         path: the file.
-        frame: the frame of the data; None: the one the file records, else ``RDF``.
+        assume_frame: the frame the data is in (a label: no value moves); None: the one the file
+            records, else ``RDF``.
         varying: a keyframe-delta file that changes colours between frames: ``"canonical"`` keeps the
             first frame's (with a warning saying how many frames differed), ``"error"`` refuses it.
 
@@ -200,7 +202,7 @@ def read(path: str | Path, *, frame: CoordinateFrame | str | None = None, varyin
             gaussians, object tracks, invalid values (naming chunk, row and value).
     """
     path = Path(path)
-    opts = FourdgsReadOptions.parse({"frame": frame, "varying": varying}, path=path)
+    opts = FourdgsReadOptions.parse({"assume_frame": assume_frame, "varying": varying}, path=path)
     data = path.read_bytes()
     front = _call(path, "reading its records", _Front, data, path)
     header = front.header
@@ -232,7 +234,7 @@ def read(path: str | Path, *, frame: CoordinateFrame | str | None = None, varyin
             attribute="temporal_model",
             value=header.temporal_model,
         )
-    return SplatAsset(splats, motion, _metadata(front, path, motion, opts.frame))
+    return SplatAsset(splats, motion, _metadata(front, path, motion, opts.assume_frame))
 
 
 def _element(k: int, chunk: Any) -> str:
@@ -453,7 +455,7 @@ def _metadata(front: _Front, path: Path, motion: BakedMotion | None, frame: Coor
         warnings.warn(
             f"{path}: the file's CoordinateFrame record (up axis {rec.up_axis}, forward axis "
             f"{rec.forward_axis}, handedness {rec.handedness}) is not applied: fourdgs 0.6.0 does not say "
-            f"which way 'forward' faces; the data is read as {WRITTEN_FRAME} (pass frame=… to choose)",
+            f"which way 'forward' faces; the data is read as {WRITTEN_FRAME} (pass assume_frame=… to choose)",
             stacklevel=4,
         )
     mpu = 1.0

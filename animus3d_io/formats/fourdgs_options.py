@@ -52,8 +52,9 @@ class FourdgsReadOptions(FormatOptions):
     """Options of :func:`animus3d_io.formats.fourdgs_format.read`.
 
     Attributes:
-        frame: the coordinate frame of the data (e.g. RDF, RUB); none uses the frame the file records
-            (our animus3d:frame key, else fourdgs's coordinate_system key), else RDF, the 3DGS convention.
+        assume_frame: the coordinate frame the data is in (e.g. RDF, RUB), a label: no value moves;
+            none uses the frame the file records (our animus3d:frame key, else fourdgs's coordinate_system
+            key), else RDF, the 3DGS convention.
         varying: what to do when a keyframe-delta file changes a gaussian's colour between frames, which a
             baked motion cannot carry: canonical (keep the first frame's colour, with a warning) or error.
     """
@@ -61,5 +62,5 @@ class FourdgsReadOptions(FormatOptions):
     FORMAT: ClassVar[str] = "4dgs"
     ROLE: ClassVar[str] = "reader"
 
-    frame: CoordinateFrame | None = None
+    assume_frame: CoordinateFrame | None = None
     varying: Literal["canonical", "error"] = "canonical"

@@ -96,26 +96,27 @@ def read_splats(path: str | Path) -> tuple[Splats, PlyHeader]:
     return splats, header
 
 
-def read(path: str | Path, *, frame: CoordinateFrame | str | None = None) -> SplatAsset:
+def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None) -> SplatAsset:
     """Read a 3DGS PLY file as a static :class:`SplatAsset`.
 
     Args:
         path: the ``.ply`` file.
-        frame: the coordinate frame of the data; by default the frame our writer recorded in a
-            ``comment animus3d frame XYZ`` line, else ``RDF`` (COLMAP), since PLY records none.
+        assume_frame: the coordinate frame the data is in (a label: no value moves); by default the
+            frame our writer recorded in a ``comment animus3d frame XYZ`` line, else ``RDF`` (COLMAP),
+            since PLY records none.
 
     Returns:
         The asset; ``metadata.provenance`` holds ``source``, ``format`` and ``encoding``.
 
     Raises:
-        OptionError: ``frame`` is not a coordinate frame code.
+        OptionError: ``assume_frame`` is not a coordinate frame code.
         FormatError: the file is not a readable 3DGS PLY; the message locates the problem.
     """
     path = Path(path)
-    opts = PlyReadOptions.parse({"frame": frame}, path=path)
+    opts = PlyReadOptions.parse({"assume_frame": assume_frame}, path=path)
     splats, header = read_splats(path)
     tags = header.tags()
-    return SplatAsset(splats, None, _metadata(path, header, tags, opts.frame))
+    return SplatAsset(splats, None, _metadata(path, header, tags, opts.assume_frame))
 
 
 def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -> Metadata:

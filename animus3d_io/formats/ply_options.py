@@ -43,14 +43,15 @@ class PlyReadOptions(FormatOptions):
     """Options of :func:`animus3d_io.formats.ply.read`.
 
     Attributes:
-        frame: the coordinate frame of the data (e.g. RDF, RUB); none uses the frame our writer
-            recorded in the header, else RDF (COLMAP), since PLY records none.
+        assume_frame: the coordinate frame the data is in (e.g. RDF, RUB), a label: no value moves;
+            none uses the frame our writer recorded in the header, else RDF (COLMAP), since PLY
+            records none. load(..., to_frame=CODE) converts after reading.
     """
 
     FORMAT: ClassVar[str] = "PLY"
     ROLE: ClassVar[str] = "reader"
 
-    frame: CoordinateFrame | None = None
+    assume_frame: CoordinateFrame | None = None
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,8 @@ class PlySequenceReadOptions(FormatOptions):
     """Options of :func:`animus3d_io.formats.ply_sequence.read`.
 
     Attributes:
-        frame: override the coordinate frame recorded in the manifest (none: the manifest's, else RDF).
+        assume_frame: the coordinate frame the data is in, a label overriding the one the manifest
+            records (none: the manifest's, else RDF); no value moves.
         varying: what to do when a frame changes SH colours or extra properties, which a baked
             motion cannot carry: error (refuse) or canonical (keep the canonical's, with a warning).
     """
@@ -85,5 +87,5 @@ class PlySequenceReadOptions(FormatOptions):
     FORMAT: ClassVar[str] = "PLY sequence"
     ROLE: ClassVar[str] = "reader"
 
-    frame: CoordinateFrame | None = None
+    assume_frame: CoordinateFrame | None = None
     varying: Literal["error", "canonical"] = "error"

@@ -206,24 +206,25 @@ def _static_check(k: int, path: Path, frame: Splats, canon: Splats, varying: str
     warnings.warn(f"{path}: {message}; the canonical's values are kept", stacklevel=4)
 
 
-def read(path: str | Path, *, frame: CoordinateFrame | str | None = None, varying: str = "error") -> SplatAsset:
+def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None, varying: str = "error") -> SplatAsset:
     """Read a PLY sequence (its folder or its ``sequence.json``).
 
     Args:
         path: the sequence folder, or its manifest.
-        frame: override the coordinate frame recorded in the manifest (default ``RDF``).
+        assume_frame: the coordinate frame the data is in, a label overriding the one the manifest
+            records (default: the manifest's, else ``RDF``); no value moves.
         varying: what to do when a frame changes SH colours or extra properties, which a
             BakedMotion cannot carry: ``"error"`` (default) or ``"canonical"`` (keep the
             canonical's values, with a warning).
 
     Raises:
-        OptionError: ``frame`` or ``varying`` does not fit (see
+        OptionError: ``assume_frame`` or ``varying`` does not fit (see
             :class:`~animus3d_io.formats.ply_options.PlySequenceReadOptions`).
         FormatError: a bad manifest (file + JSON pointer), a missing or unlisted frame file, a
             frame whose splat count differs from the canonical's, or a malformed PLY.
     """
-    opts = PlySequenceReadOptions.parse({"frame": frame, "varying": varying}, path=path)
-    frame, varying = opts.frame, opts.varying
+    opts = PlySequenceReadOptions.parse({"assume_frame": assume_frame, "varying": varying}, path=path)
+    frame, varying = opts.assume_frame, opts.varying
     folder, manifest = _locate(Path(path))
     data = _load_json(manifest)
     check_manifest(data, manifest)

@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-from ...frame import CoordinateFrame
 from ...options import FormatOptions, bad_value
 from .names import AnimationMode
 
@@ -38,7 +37,7 @@ class GltfWriteOptions(FormatOptions):
             turned 180° about X. splat-transform turns that result a further 180° about +Y, so
             the front faces -Z: for an RDF (3DGS) asset the numbers are splat-transform's own
             (its GLB turns PLY data 180° about Z). Recorded in the file; reading with
-            ``frame="source"`` undoes it.
+            ``source_frame=True`` (``load(..., to_frame="source")``) undoes it.
     """
 
     FORMAT: ClassVar[str] = "glTF"
@@ -64,11 +63,12 @@ class GltfReadOptions(FormatOptions):
     """Options of :func:`animus3d_io.formats.gltf.read`.
 
     Attributes:
-        frame: none returns glTF's frame RUB; source returns the frame our writer converted from
-            (RUB for other tools' files); any frame code (e.g. RDF) converts to it.
+        source_frame: return the asset in the frame our writer converted from, as the file records it
+            (undoing orientation=splat-transform); other tools' files stay in RUB. False (default) returns
+            glTF's frame RUB. load(..., to_frame="source") sets it; to_frame=CODE converts to any frame.
     """
 
     FORMAT: ClassVar[str] = "glTF"
     ROLE: ClassVar[str] = "reader"
 
-    frame: Literal["source"] | CoordinateFrame | None = None
+    source_frame: bool = False

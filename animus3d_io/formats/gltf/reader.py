@@ -1,7 +1,7 @@
 """Reads glTF / GLB files with KHR_gaussian_splatting into a :class:`~animus3d_io.asset.SplatAsset`.
 
-The asset comes back in glTF's frame, ``RUB`` (``metadata.frame``), unless ``frame=`` asks for
-another one (``frame="source"`` means the frame our writer converted from, when recorded).
+The asset comes back in glTF's frame, ``RUB`` (``metadata.frame``), unless ``source_frame=True``
+asks for the frame our writer converted from, when recorded (``load(..., to_frame="source")``).
 Our own files (with the root ``ANIMUS3D_splat_asset`` extension) are read back exactly as written,
 both animation modes included; other tools' files are read from the scene's splat primitives with
 their node transforms applied, and a morph-weight animation on a splat node becomes baked frames.
@@ -19,7 +19,7 @@ import numpy as np
 from ...activations import normalize_quats
 from ...asset import Metadata, SplatAsset
 from ...errors import FormatError
-from ...frame import GLTF, CoordinateFrame, as_frame
+from ...frame import GLTF, as_frame
 from ...motion import BakedMotion
 from ...quaternions import quat_to_matrix
 from ...splats import Splats
@@ -386,26 +386,28 @@ def _read_foreign(reader: AccessorReader) -> SplatAsset:
     return SplatAsset(splats, None, parts[0].metadata)
 
 
-def read(path: Path, frame: str | CoordinateFrame | None = None, **options: Any) -> SplatAsset:
+def read(path: Path, source_frame: bool = False, **options: Any) -> SplatAsset:
     """Read a ``.glb`` or ``.gltf`` file.
 
     Args:
         path: the file.
-        frame: None (default) returns glTF's frame ``RUB``; ``"source"`` returns the frame our
-            writer converted from (``RUB`` for other tools' files); any frame code converts.
+        source_frame: False (default) returns glTF's frame ``RUB``; True returns the frame our
+            writer converted from, as recorded (``RUB`` for other tools' files), undoing
+            ``orientation="splat-transform"``. To convert to any frame, ``animus3d_io.load(...,
+            to_frame=CODE)`` (or :func:`~animus3d_io.transforms.convert_frame`).
         **options: none other are accepted (see :class:`~animus3d_io.formats.gltf.options.GltfReadOptions`).
 
     Returns:
         The asset; ``metadata.frame`` says its frame.
 
     Raises:
-        OptionError: an unknown option, or a ``frame`` that is not a frame code or "source".
+        OptionError: an unknown option, or a ``source_frame`` that is not a boolean.
         FormatError: malformed file, a missing required extension, or values out of range.
     """
     path = Path(path)
-    opts = GltfReadOptions.parse({"frame": frame, **options}, path=path)
+    opts = GltfReadOptions.parse({"source_frame": source_frame, **options}, path=path)
     try:
-        return _read(path, opts.frame)
+        return _read(path, opts.source_frame)
     except FormatError:
         raise
     except (KeyError, TypeError, AttributeError, IndexError, ValueError, ArithmeticError, RecursionError) as exc:
@@ -415,7 +417,7 @@ def read(path: Path, frame: str | CoordinateFrame | None = None, **options: Any)
                           element="json") from exc
 
 
-def _read(path: Path, frame: str | CoordinateFrame | None) -> SplatAsset:
+def _read(path: Path, source_frame: bool) -> SplatAsset:
     doc, buffers = read_document(path)
     if not isinstance(doc.get("asset"), dict) or not str(doc["asset"].get("version", "")).startswith("2"):
         raise FormatError("asset.version must be 2.x", path=path, element="asset",
@@ -426,10 +428,10 @@ def _read(path: Path, frame: str | CoordinateFrame | None) -> SplatAsset:
     extensions = doc.get("extensions")
     vendor = extensions.get(VENDOR) if isinstance(extensions, dict) else None
     asset = _read_ours(reader, vendor) if isinstance(vendor, dict) else _read_foreign(reader)
-    if frame is not None:
-        target = vendor.get("sourceFrame", "RUB") if frame == "source" and isinstance(vendor, dict) else frame
-        if frame == "source" and isinstance(vendor, dict) and vendor.get("orientation") == "splat-transform":
+    if source_frame:
+        target = vendor.get("sourceFrame", "RUB") if isinstance(vendor, dict) else "RUB"
+        if isinstance(vendor, dict) and vendor.get("orientation") == "splat-transform":
             # written turned 180° about +Y (glTF's axes hold the asset's LUF): undone on the way back
             asset = asset.replace(metadata=asset.metadata.replace(frame=as_frame(SPLAT_TRANSFORM_AXES)))
-        asset = convert_frame(asset, "RUB" if target == "source" else target)
+        asset = convert_frame(asset, target)
     return asset

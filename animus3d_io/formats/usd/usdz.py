@@ -98,12 +98,36 @@ def full_disk_code(path: Path) -> int | None:
     return errno.ENOSPC if st.f_bavail * st.f_frsize < 64 * 1024 else None
 
 
+UNDECODABLE = "(USD's message quotes bytes of the file that are not UTF-8)"
+"""What :func:`tf_text` gives for a diagnostic whose text cannot be decoded."""
+
+
+def tf_text(exc: BaseException) -> str:
+    """``str(exc)`` of a ``Tf.ErrorException``, also when USD's message quotes bytes that are not UTF-8.
+
+    ``str()`` of such an exception raises ``UnicodeDecodeError`` (its diagnostics' ``commentary`` is
+    decoded as UTF-8); each undecodable diagnostic becomes :data:`UNDECODABLE` instead.
+    """
+    try:
+        return str(exc)
+    except UnicodeDecodeError:
+        pass
+    parts = []
+    for diagnostic in getattr(exc, "args", ()):
+        try:
+            parts.append(str(getattr(diagnostic, "commentary", diagnostic)))
+        except UnicodeDecodeError:
+            parts.append(UNDECODABLE)
+    return "\n".join(parts) or UNDECODABLE
+
+
 def tf_message(exc: BaseException) -> str:
     """The distinct messages of a ``Tf.ErrorException`` (which repeats each failed write), on one line."""
-    found = re.findall(r"^\s*Error in '.*?' at line \d+ in file .*? : '(.*)'\s*$", str(exc), flags=re.MULTILINE)
+    text = tf_text(exc)
+    found = re.findall(r"^\s*Error in '.*?' at line \d+ in file .*? : '(.*)'\s*$", text, flags=re.MULTILINE)
     messages = list(dict.fromkeys(m for m in found if m))
     if not messages:
-        return " ".join(str(exc).split())[:300]
+        return " ".join(text.split())[:300]
     return "; ".join(messages[:4]) + (f" (and {len(messages) - 4} more)" if len(messages) > 4 else "")
 
 

@@ -80,8 +80,9 @@ def load(
     fields = {f.name for f in dataclasses.fields(cls)} if cls is not None else set()
     label = cls.FORMAT if cls is not None else entry.name
     if "frame" in options:
-        assume_frame, to_frame = _deprecated_frame(options.pop("frame"), "assume_frame" in fields, assume_frame,
-                                                   to_frame, p, label)
+        assume_frame, to_frame = _deprecated_frame(
+            options.pop("frame"), "assume_frame" in fields, assume_frame, to_frame, p, label
+        )
     if assume_frame is not None:
         if "assume_frame" not in fields:
             raise _frame_recorded(assume_frame, p, label)
@@ -102,13 +103,21 @@ def _code(frame: Any) -> Any:
 
 def _frame_recorded(assume_frame: Any, path: Path, label: str) -> OptionError:
     """``assume_frame`` given for a format whose files record their frame."""
-    labels = [c.FORMAT for e in FORMATS if (c := e.options_class("read")) is not None
-              and "assume_frame" in {f.name for f in dataclasses.fields(c)}]
+    labels = [
+        c.FORMAT
+        for e in FORMATS
+        if (c := e.options_class("read")) is not None and "assume_frame" in {f.name for f in dataclasses.fields(c)}
+    ]
     return OptionError(
         f"{label} records its coordinate frame, so assume_frame={_code(assume_frame)!r} does not apply (it labels "
         f"the data of formats whose files may record none: {', '.join(labels)}); to_frame={_code(assume_frame)!r} "
         "converts the asset after reading",
-        format=label, role="reader", option="assume_frame", value=assume_frame, path=path)
+        format=label,
+        role="reader",
+        option="assume_frame",
+        value=assume_frame,
+        path=path,
+    )
 
 
 def _to_frame(value: Any, path: Path, label: str) -> Literal["source"] | CoordinateFrame | None:
@@ -116,21 +125,38 @@ def _to_frame(value: Any, path: Path, label: str) -> Literal["source"] | Coordin
     try:
         parsed: Literal["source"] | CoordinateFrame | None = parse_value(_TO_FRAME_TYPE, value)
     except OptionValueError as exc:
-        raise OptionError(f"load option to_frame: {exc}", format=label, role="reader", option="to_frame",
-                          value=value, has_value=True, path=path) from None
+        raise OptionError(
+            f"load option to_frame: {exc}",
+            format=label,
+            role="reader",
+            option="to_frame",
+            value=value,
+            has_value=True,
+            path=path,
+        ) from None
     return parsed
 
 
-def _deprecated_frame(frame: Any, labels: bool, assume_frame: Any, to_frame: Any, path: Path,
-                      label: str) -> tuple[Any, Any]:
+def _deprecated_frame(
+    frame: Any, labels: bool, assume_frame: Any, to_frame: Any, path: Path, label: str
+) -> tuple[Any, Any]:
     """The old ``frame=``: ``assume_frame`` where the format has that option (``labels``), else ``to_frame``."""
     new = "assume_frame" if labels else "to_frame"
     if (assume_frame if labels else to_frame) is not None:
-        raise OptionError(f"frame= and {new}= both given; frame= is a deprecated alias of {new}=: pass {new}= only",
-                          format=label, role="reader", option="frame", value=frame, path=path)
-    warnings.warn(f"load(frame=...) is deprecated: for {label} use {new}={_code(frame)!r}"
-                  + (" (it labels the data: no value moves)" if labels else " (it converts after reading)"),
-                  DeprecationWarning, stacklevel=3)
+        raise OptionError(
+            f"frame= and {new}= both given; frame= is a deprecated alias of {new}=: pass {new}= only",
+            format=label,
+            role="reader",
+            option="frame",
+            value=frame,
+            path=path,
+        )
+    warnings.warn(
+        f"load(frame=...) is deprecated: for {label} use {new}={_code(frame)!r}"
+        + (" (it labels the data: no value moves)" if labels else " (it converts after reading)"),
+        DeprecationWarning,
+        stacklevel=3,
+    )
     return (frame, to_frame) if labels else (assume_frame, frame)
 
 

@@ -14,6 +14,7 @@ from .validate import ensure_valid
 
 __all__ = ["COLOR_SPACES", "Metadata", "SplatAsset"]
 
+
 @dataclass(frozen=True, eq=False, repr=False)
 class SplatAsset:
     """Canonical splats plus an optional motion, plus metadata.

@@ -34,8 +34,15 @@ from .errors import Animus3DError
 KINDS = ("tmp", "old")
 """``tmp``: a temporary output or scratch folder; ``old``: a replaced folder awaiting removal."""
 
-_UNSUPPORTED_SYNC = {errno.EINVAL, errno.EBADF, errno.EISDIR, errno.EACCES, errno.EPERM,
-                     getattr(errno, "ENOTSUP", errno.EINVAL), getattr(errno, "EOPNOTSUPP", errno.EINVAL)}
+_UNSUPPORTED_SYNC = {
+    errno.EINVAL,
+    errno.EBADF,
+    errno.EISDIR,
+    errno.EACCES,
+    errno.EPERM,
+    getattr(errno, "ENOTSUP", errno.EINVAL),
+    getattr(errno, "EOPNOTSUPP", errno.EINVAL),
+}
 """fsync errors that mean "this file system (or this platform) cannot sync a folder"; not a failure."""
 
 
@@ -73,7 +80,7 @@ def parse_temp_name(name: str, final_name: str) -> tuple[str, str, int] | None:
     for kind in KINDS:
         prefix = f".{final_name}.{kind}-"
         if name.startswith(prefix):
-            parts = name[len(prefix):].rsplit("-", 2)
+            parts = name[len(prefix) :].rsplit("-", 2)
             if len(parts) == 3 and parts[1].isdigit() and re.fullmatch(r"[0-9a-f]{12}", parts[2]):
                 host, pid = parts[0], int(parts[1])
                 if host and pid > 0:
@@ -273,8 +280,9 @@ class Stage:
             self.abort()
             replaced = ", ".join(str(p) for p in done) or "none"
             target = self.target or (self._pending[0][1] if self._pending else Path("?"))
-            raise SaveError(target, f"could not save ({exc}); outputs already replaced: {replaced}",
-                            code=exc.errno) from exc
+            raise SaveError(
+                target, f"could not save ({exc}); outputs already replaced: {replaced}", code=exc.errno
+            ) from exc
         for old, _ in olds:
             shutil.rmtree(old, ignore_errors=True)
         self._remove_scratch()
@@ -333,4 +341,3 @@ def write_atomically(path: str | Path, write: Callable[[Path], object]) -> Path:
     with staged(path) as stage:
         write(stage.reserve(path))
     return Path(path)
-

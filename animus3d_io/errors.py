@@ -105,8 +105,15 @@ class OptionError(FormatError, TypeError):
 
     def located(self, path: str | os.PathLike[str]) -> OptionError:
         """The same error, naming ``path`` (for checks made before the file was known)."""
-        return OptionError(self.reason, format=self.format, role=self.role, option=self.option, value=self.value,
-                           has_value=self._has_value, path=path)
+        return OptionError(
+            self.reason,
+            format=self.format,
+            role=self.role,
+            option=self.option,
+            value=self.value,
+            has_value=self._has_value,
+            path=path,
+        )
 
 
 class UnknownFormatError(Animus3DError, ValueError):

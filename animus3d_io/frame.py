@@ -48,8 +48,7 @@ class CoordinateFrame:
             )
         if abs(round(float(np.linalg.det(self.axes)))) != 1:
             raise ValueError(
-                f"coordinate frame {code!r}: two axes point along the same line; "
-                "each axis needs its own direction"
+                f"coordinate frame {code!r}: two axes point along the same line; each axis needs its own direction"
             )
 
     @property

@@ -61,11 +61,15 @@ class ParserCrashed(FormatError):
                 name = f", {signal.Signals(self.signal).name}"
             except ValueError:
                 name = ""
-            message = (f"{what} crashed (signal {self.signal}{name}) reading {path}; the file is corrupt or hostile, "
-                       "and nothing was read")
+            message = (
+                f"{what} crashed (signal {self.signal}{name}) reading {path}; the file is corrupt or hostile, "
+                "and nothing was read"
+            )
         else:
-            message = (f"{what} exited with status {exitcode} before returning a result, reading {path} (its own "
-                       "messages are above); nothing was read")
+            message = (
+                f"{what} exited with status {exitcode} before returning a result, reading {path} (its own "
+                "messages are above); nothing was read"
+            )
         super().__init__(message)
         self.path = str(path)
 
@@ -77,8 +81,14 @@ def fork_is_safe() -> bool:
     return not any(name in sys.modules for name in FORK_UNSAFE_MODULES)
 
 
-def run_isolated(func: Callable[..., T], args: Sequence[Any] = (), kwargs: Mapping[str, Any] | None = None, *,
-                 source: str | Path, what: str = "USD parser") -> T:
+def run_isolated(
+    func: Callable[..., T],
+    args: Sequence[Any] = (),
+    kwargs: Mapping[str, Any] | None = None,
+    *,
+    source: str | Path,
+    what: str = "USD parser",
+) -> T:
     """``func(*args, **kwargs)`` in a child process; its result, its exception or a located crash.
 
     Args:
@@ -97,8 +107,9 @@ def run_isolated(func: Callable[..., T], args: Sequence[Any] = (), kwargs: Mappi
             out of memory …) or exited without a result.
         Exception: whatever ``func`` raised, rebuilt with its type, message and attributes.
     """
-    fd, scratch = tempfile.mkstemp(prefix="animus3d-isolated-", suffix=".bin",
-                                   dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
+    fd, scratch = tempfile.mkstemp(
+        prefix="animus3d-isolated-", suffix=".bin", dir="/dev/shm" if os.path.isdir("/dev/shm") else None
+    )
     os.close(fd)
     try:
         run = _forked if fork_is_safe() else _spawned
@@ -117,13 +128,15 @@ def run_isolated(func: Callable[..., T], args: Sequence[Any] = (), kwargs: Mappi
     raise _rebuild(*payload)
 
 
-def _forked(scratch: str, func: Callable[..., Any], args: tuple, kwargs: dict,
-            what: str) -> tuple[bytes | None, int | None]:
+def _forked(
+    scratch: str, func: Callable[..., Any], args: tuple, kwargs: dict, what: str
+) -> tuple[bytes | None, int | None]:
     """``(outcome bytes or None, exit code)`` of ``func`` in a forked child."""
     ctx = multiprocessing.get_context("fork")
     receiver, sender = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_fork_main, args=(sender, scratch, func, args, kwargs), daemon=True,
-                        name=f"animus3d isolated {what}")
+    child = ctx.Process(
+        target=_fork_main, args=(sender, scratch, func, args, kwargs), daemon=True, name=f"animus3d isolated {what}"
+    )
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # Python ≥ 3.12 warns of forking with threads
@@ -147,8 +160,9 @@ def _fork_main(sender: Any, scratch: str, func: Callable[..., Any], args: tuple,
     sender.close()
 
 
-def _spawned(scratch: str, func: Callable[..., Any], args: tuple, kwargs: dict,
-             what: str) -> tuple[bytes | None, int | None]:
+def _spawned(
+    scratch: str, func: Callable[..., Any], args: tuple, kwargs: dict, what: str
+) -> tuple[bytes | None, int | None]:
     """``(outcome bytes or None, exit code)`` of ``func`` in a fresh interpreter.
 
     Not ``multiprocessing``'s spawn, which imports the caller's ``__main__`` again (and runs a script
@@ -231,14 +245,17 @@ def _load_result(scratch: str, header: bytes, spans: list[tuple[int, int]]) -> A
         return pickle.loads(header, buffers=[bytearray() for _ in spans])
     with open(scratch, "rb") as fh:
         mapped = memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_COPY))
-    return pickle.loads(header, buffers=[mapped[offset:offset + size] for offset, size in spans])
+    return pickle.loads(header, buffers=[mapped[offset : offset + size] for offset, size in spans])
 
 
 def _portable(exc: BaseException) -> tuple[type[BaseException], tuple[Any, ...], dict[str, Any], str]:
     """``(type, args, attributes, traceback text)`` of an exception, or a FormatError's when those do not pickle."""
     text = "".join(traceback.format_exception(exc))
     state: tuple[type[BaseException], tuple[Any, ...], dict[str, Any]] = (
-        type(exc), exc.args, dict(getattr(exc, "__dict__", {})))
+        type(exc),
+        exc.args,
+        dict(getattr(exc, "__dict__", {})),
+    )
     try:
         pickle.dumps(state)
     except (pickle.PicklingError, TypeError, AttributeError):
@@ -257,4 +274,3 @@ def _rebuild(cls: type[BaseException], args: tuple[Any, ...], state: dict[str, A
     if hasattr(exc, "add_note"):
         exc.add_note(f"raised in the isolated child process:\n{text.rstrip()}")
     return exc
-

@@ -86,8 +86,14 @@ def _check(data: Any) -> tuple[tuple[Any, ...], str, Any] | None:
     return None
 
 
-def loads(raw: str | bytes | bytearray | memoryview, *, path: str | Path | None = None, what: str | None = None,
-          element: str | None = None, attribute: str | None = None) -> Any:
+def loads(
+    raw: str | bytes | bytearray | memoryview,
+    *,
+    path: str | Path | None = None,
+    what: str | None = None,
+    element: str | None = None,
+    attribute: str | None = None,
+) -> Any:
     """Parse JSON text from a file, refusing what :mod:`json` would let through (see the module docstring).
 
     Args:
@@ -106,6 +112,7 @@ def loads(raw: str | bytes | bytearray | memoryview, *, path: str | Path | None 
             a number beyond float64 or an integer beyond 64 bits; the message gives the line and
             column, or the JSON pointer and the value.
     """
+
     def error(message: str) -> FormatError:
         return FormatError(f"{what}: {message}" if what else message, path=path, element=element, attribute=attribute)
 

@@ -99,8 +99,9 @@ class BakedMotion:
     def __repr__(self) -> str:
         t0, t1 = self.time_range if self.num_frames else (0.0, 0.0)
         n = self.offsets.shape[1] if self.offsets.ndim == 3 else "?"
-        return (f"BakedMotion({self.num_frames} frames, {t0:.4g}..{t1:.4g} s, N={n}, "
-                f"animating {', '.join(self.changing)})")
+        return (
+            f"BakedMotion({self.num_frames} frames, {t0:.4g}..{t1:.4g} s, N={n}, animating {', '.join(self.changing)})"
+        )
 
     @property
     def time_range(self) -> tuple[float, float]:
@@ -164,7 +165,7 @@ class BakedMotion:
             return self.frame(lo, canonical)
         if u == 1.0:
             return self.frame(hi, canonical)
-        lerp = lambda a: (a[lo].astype(np.float64) * (1 - u) + a[hi].astype(np.float64) * u)  # noqa: E731
+        lerp = lambda a: a[lo].astype(np.float64) * (1 - u) + a[hi].astype(np.float64) * u  # noqa: E731
         return canonical.replace(
             means=canonical.means.astype(np.float64) + lerp(self.offsets),
             quats=canonical.quats if self.quats is None else slerp(self.quats[lo], self.quats[hi], u),

@@ -165,7 +165,11 @@ class FormatOptions:
             hint = f"; did you mean {' or '.join(repr(m) for m in close)}?" if close else ""
             raise OptionError(
                 f"unknown {cls.FORMAT} {cls.ROLE} option(s) {sorted(unknown)} ({given}{hint}); {valid_list(cls)}",
-                path=path, format=cls.FORMAT, role=cls.ROLE, option=unknown[0], value=options[unknown[0]],
+                path=path,
+                format=cls.FORMAT,
+                role=cls.ROLE,
+                option=unknown[0],
+                value=options[unknown[0]],
             )
         try:
             return cls(**options)  # __post_init__ parses every value
@@ -190,11 +194,19 @@ class FormatOptions:
         return out
 
 
-def bad_value(cls: type[FormatOptions], name: str, value: Any, reason: str,
-              path: str | os.PathLike[str] | None = None) -> OptionError:
+def bad_value(
+    cls: type[FormatOptions], name: str, value: Any, reason: str, path: str | os.PathLike[str] | None = None
+) -> OptionError:
     """The located error for option ``name`` of ``cls`` holding ``value``, which is wrong because ``reason``."""
-    return OptionError(f"{cls.FORMAT} option {name}: {reason}; {valid_list(cls)}", path=path, format=cls.FORMAT,
-                       role=cls.ROLE, option=name, value=value, has_value=True)
+    return OptionError(
+        f"{cls.FORMAT} option {name}: {reason}; {valid_list(cls)}",
+        path=path,
+        format=cls.FORMAT,
+        role=cls.ROLE,
+        option=name,
+        value=value,
+        has_value=True,
+    )
 
 
 def valid_list(cls: type[FormatOptions]) -> str:

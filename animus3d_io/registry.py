@@ -72,8 +72,9 @@ class FormatEntry:
         module, _, name = ref.partition(":")
         return getattr(importlib.import_module(module), name)
 
-    def parse_options(self, role: str, options: Mapping[str, Any],
-                      path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    def parse_options(
+        self, role: str, options: Mapping[str, Any], path: str | os.PathLike[str] | None = None
+    ) -> dict[str, Any]:
         """``options`` checked and typed by the ``role`` dataclass: ``{name: typed value}`` for the keys given.
 
         Raises:
@@ -101,28 +102,62 @@ class FormatEntry:
 
 
 FORMATS: tuple[FormatEntry, ...] = (
-    FormatEntry("ply", "INRIA 3DGS PLY (binary either endian, or ASCII)", (".ply",),
-                "animus3d_io.formats.ply", magic=(b"ply\n", b"ply\r\n", b"ply\r"), requires=("plyfile",), extra="ply",
-                read_options="animus3d_io.formats.ply_options:PlyReadOptions",
-                write_options="animus3d_io.formats.ply_options:PlyWriteOptions"),
-    FormatEntry("ply-sequence", "folder of per-frame PLYs with a JSON manifest", (".json", ""),
-                "animus3d_io.formats.ply_sequence", magic=(b"{",), directory=True,
-                requires=("plyfile", "jsonschema"), extra="ply",
-                read_options="animus3d_io.formats.ply_options:PlySequenceReadOptions",
-                write_options="animus3d_io.formats.ply_options:PlySequenceWriteOptions"),
-    FormatEntry("usd", "OpenUSD ParticleField3DGaussianSplat with time samples", (".usda", ".usdc", ".usdz", ".usd"),
-                "animus3d_io.formats.usd", magic=(b"#usda", b"PXR-USDC", b"PK\x03\x04"),
-                requires=("pxr",), extra="usd",
-                read_options="animus3d_io.formats.usd_options:UsdReadOptions",
-                write_options="animus3d_io.formats.usd_options:UsdWriteOptions"),
-    FormatEntry("gltf", "glTF 2.0 / GLB with KHR_gaussian_splatting", (".glb", ".gltf"),
-                "animus3d_io.formats.gltf", magic=(b"glTF", b"{"), requires=(), extra="gltf",
-                read_options="animus3d_io.formats.gltf.options:GltfReadOptions",
-                write_options="animus3d_io.formats.gltf.options:GltfWriteOptions"),
-    FormatEntry("fourdgs", "fourdgs .4dgs container (keyframe-delta; static gaussian-birth)", (".4dgs",),
-                "animus3d_io.formats.fourdgs_format", magic=(b"\x894DGS",), requires=("fourdgs",), extra="fourdgs",
-                read_options="animus3d_io.formats.fourdgs_options:FourdgsReadOptions",
-                write_options="animus3d_io.formats.fourdgs_options:FourdgsWriteOptions"),
+    FormatEntry(
+        "ply",
+        "INRIA 3DGS PLY (binary either endian, or ASCII)",
+        (".ply",),
+        "animus3d_io.formats.ply",
+        magic=(b"ply\n", b"ply\r\n", b"ply\r"),
+        requires=("plyfile",),
+        extra="ply",
+        read_options="animus3d_io.formats.ply_options:PlyReadOptions",
+        write_options="animus3d_io.formats.ply_options:PlyWriteOptions",
+    ),
+    FormatEntry(
+        "ply-sequence",
+        "folder of per-frame PLYs with a JSON manifest",
+        (".json", ""),
+        "animus3d_io.formats.ply_sequence",
+        magic=(b"{",),
+        directory=True,
+        requires=("plyfile", "jsonschema"),
+        extra="ply",
+        read_options="animus3d_io.formats.ply_options:PlySequenceReadOptions",
+        write_options="animus3d_io.formats.ply_options:PlySequenceWriteOptions",
+    ),
+    FormatEntry(
+        "usd",
+        "OpenUSD ParticleField3DGaussianSplat with time samples",
+        (".usda", ".usdc", ".usdz", ".usd"),
+        "animus3d_io.formats.usd",
+        magic=(b"#usda", b"PXR-USDC", b"PK\x03\x04"),
+        requires=("pxr",),
+        extra="usd",
+        read_options="animus3d_io.formats.usd_options:UsdReadOptions",
+        write_options="animus3d_io.formats.usd_options:UsdWriteOptions",
+    ),
+    FormatEntry(
+        "gltf",
+        "glTF 2.0 / GLB with KHR_gaussian_splatting",
+        (".glb", ".gltf"),
+        "animus3d_io.formats.gltf",
+        magic=(b"glTF", b"{"),
+        requires=(),
+        extra="gltf",
+        read_options="animus3d_io.formats.gltf.options:GltfReadOptions",
+        write_options="animus3d_io.formats.gltf.options:GltfWriteOptions",
+    ),
+    FormatEntry(
+        "fourdgs",
+        "fourdgs .4dgs container (keyframe-delta; static gaussian-birth)",
+        (".4dgs",),
+        "animus3d_io.formats.fourdgs_format",
+        magic=(b"\x894DGS",),
+        requires=("fourdgs",),
+        extra="fourdgs",
+        read_options="animus3d_io.formats.fourdgs_options:FourdgsReadOptions",
+        write_options="animus3d_io.formats.fourdgs_options:FourdgsWriteOptions",
+    ),
 )
 
 

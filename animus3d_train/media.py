@@ -113,8 +113,12 @@ def write_gif(frames: Any, path: Path, fps: float = 8.0, scale: int = 1) -> Path
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     duration = max(int(round(100.0 / fps)), 2) * 10
-    write_atomically(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                                                     duration=duration, loop=0, optimize=False))
+    write_atomically(
+        path,
+        lambda tmp: images[0].save(
+            tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0, optimize=False
+        ),
+    )
     return path
 
 

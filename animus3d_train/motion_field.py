@@ -75,9 +75,11 @@ class TorchMotionField(nn.Module):
         shapes = config.array_shapes()
         self.planes = nn.ModuleList()
         for level in range(config.grid.levels):
-            self.planes.append(nn.ParameterDict({
-                f"plane_{p}": nn.Parameter(torch.empty(shapes[f"level{level}.plane_{p}"])) for p, _, _ in PLANES
-            }))
+            self.planes.append(
+                nn.ParameterDict(
+                    {f"plane_{p}": nn.Parameter(torch.empty(shapes[f"level{level}.plane_{p}"])) for p, _, _ in PLANES}
+                )
+            )
         self.trunk = nn.ModuleList()
         width = config.grid.output_features
         for _ in range(config.mlp.trunk_depth):
@@ -93,7 +95,7 @@ class TorchMotionField(nn.Module):
                 w_in = w_out
             self.heads[head.name] = layers
         lo = np.asarray(config.bounds_min, np.float32)
-        scale = (2.0 / (np.asarray(config.bounds_max, np.float64) - np.asarray(config.bounds_min, np.float64)))
+        scale = 2.0 / (np.asarray(config.bounds_max, np.float64) - np.asarray(config.bounds_min, np.float64))
         self.register_buffer("bounds_lo", torch.from_numpy(lo), persistent=False)
         self.register_buffer("bounds_scale", torch.from_numpy(scale.astype(np.float32)), persistent=False)
         self.reset_parameters()
@@ -206,8 +208,9 @@ class TorchMotionField(nn.Module):
             dopacities=None if "dopacity" not in outs else outs["dopacity"][..., 0],
         )
 
-    def apply(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
-              times: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def apply(
+        self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, times: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """The splats at ``times [T]``.
 
         Args:

@@ -273,6 +273,7 @@ class Trainer:
     def _clock(self, stage: str, steps: int, flag: str, bar: Any) -> StageClock:
         """The stage's clock: after its first step, a stage estimated over ``LONG_STAGE_SECONDS`` says so
         (above the progress bar; to stderr when quiet)."""
+
         def notice(text: str) -> None:
             if bar is not None:
                 bar.write(text, file=sys.stderr)
@@ -536,4 +537,3 @@ class Trainer:
             self.config.train.fps,
             provenance,
         )
-

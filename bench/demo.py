@@ -29,8 +29,19 @@ def run_demo(threads: int, iters: int, out: Path) -> tuple[float, float]:
     """``(wall seconds, CPU seconds of the child)`` of one ``animus3d --quiet demo`` process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    cmd = [sys.executable, "-m", "animus3d_io", "--quiet", "demo", "-o", str(out), "--threads", str(threads),
-           "--iters", str(iters)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "animus3d_io",
+        "--quiet",
+        "demo",
+        "-o",
+        str(out),
+        "--threads",
+        str(threads),
+        "--iters",
+        str(iters),
+    ]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - start
     if done.returncode != 0:
@@ -57,8 +68,10 @@ def main() -> None:
                 wall, cpu = run_demo(t, args.iters, Path(tmp) / f"demo_{r}_{t}")
                 walls[t].append(wall)
                 runs.append({"repeat": r, "threads": t, "wall_s": wall, "cpu_s": cpu, "load_before": load})
-                print(f"  repeat {r}  threads {t}:  wall {wall:6.1f} s  cpu {cpu:6.1f} s  (load before {load:.2f})",
-                      flush=True)
+                print(
+                    f"  repeat {r}  threads {t}:  wall {wall:6.1f} s  cpu {cpu:6.1f} s  (load before {load:.2f})",
+                    flush=True,
+                )
     base = statistics.median(walls[args.threads[0]])
     summary = {}
     for t in args.threads:

@@ -47,8 +47,9 @@ def render_case(n: int, size: int, frames: int, checkpoint: bool) -> float:
     if n < splats.count:
         splats = splats.subset(slice(0, n))
     unit, transform = normalize_to_unit_box(splats, "RDF")
-    cams = sample_orbit(OrbitCameraConfig.for_transform(transform, width=size, height=size),
-                        torch.Generator().manual_seed(0))
+    cams = sample_orbit(
+        OrbitCameraConfig.for_transform(transform, width=size, height=size), torch.Generator().manual_seed(0)
+    )
     base = SplatTensors.from_splats(unit)
     scene = dataclasses.replace(
         base,
@@ -119,8 +120,10 @@ def main() -> None:
     ckpt = render_case(1850, 64, 16, checkpoint=True)
     rss_plain = peak_rss_mb(False, args.threads)
     rss_ckpt = peak_rss_mb(True, args.threads)
-    print(f"checkpoint=True at 1850, 64², T=16: time {ckpt / plain:.2f}x, peak RSS growth "
-          f"{rss_ckpt:.0f} MB vs {rss_plain:.0f} MB ({rss_ckpt / max(rss_plain, 1e-9):.2f}x)")
+    print(
+        f"checkpoint=True at 1850, 64², T=16: time {ckpt / plain:.2f}x, peak RSS growth "
+        f"{rss_ckpt:.0f} MB vs {rss_plain:.0f} MB ({rss_ckpt / max(rss_plain, 1e-9):.2f}x)"
+    )
     s16, s32 = msd_step_seconds(16), msd_step_seconds(32)
     print(f"MSD step (demo config, 6 frames): 16² {s16:.3f} s, 32² {s32:.3f} s, ratio 32²/16² {s32 / s16:.2f}x")
     print(f"load {os.getloadavg()[0]:.2f} at the end")

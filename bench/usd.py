@@ -1,39 +1,44 @@
-"""USD speed: animus3d_io vs NVIDIA's gsplat2usd, measured in the same run.
+"""USD speed and memory: animus3d_io against NVIDIA's gsplat2usd and the raw-bytes floor, same run.
 
-Cases (each in a fresh subprocess, so peak memory is that process's own maximum RSS):
+Every case is a whole child process, timed from here by ``time.perf_counter`` around the process
+(start-up and importing USD included, on both sides alike); peak memory is the child's own maximum
+RSS (``os.wait4``). The cases of each group run interleaved (A, B, A, B, …, order rotating every
+round; ``bench/_timing.py``) after one untimed warm-up round; outputs are deleted (untimed) before
+every write. Printed: median seconds and peak RSS, the ratio of medians against the group's
+baseline, the range of per-round ratios (the noise) and the load average before and after.
 
-1. PLY → usdc, 200k splats at SH degree 3, static: ``animus3d_io.load(ply)`` + ``save(usdc)``
-   against ``python -m gsplat2USD -i ply -o usdc`` on the same PLY (when installed).
-2. usdc → asset read of that file.
-3. 100k splats × 32 frames (animated positions): write usdc and read it back.
+Groups:
 
-Each case is timed as the fastest of ``--repeats`` runs (3 by default, for ours and gsplat2usd
-alike); every run includes importing USD. Prints seconds, peak RSS and the usdc size against the
-raw float32 bytes, then the ratios.
+1. PLY → usdc, ``--static`` splats at SH degree 3: ``python -m animus3d_io --quiet convert in.ply
+   out.usdc`` against ``python -m gsplat2USD -i in.ply -o out.usdc`` (when installed).
+2. usdc → asset, that file: ``animus3d_io.load`` in a child process against the floor, a child
+   that imports the same modules (numpy, animus3d_io, ``pxr.Usd``) and reads the file's bytes with
+   ``np.fromfile``.
+3. ``--animated`` splats × ``--frames`` frames (animated positions), from arrays in an ``.npz``:
+   write usdc against the floor (a child that loads the same ``.npz``, imports the same modules and
+   writes the arrays' bytes with ``tofile``); then read it back against ``np.fromfile`` likewise.
 
-    python bench/usd.py            # the default sizes, best of 3 (about 1.5 minutes on 2 cores)
-    python bench/usd.py --repeats 1
-    python bench/usd.py --quick    # 20k / 10k splats, for a smoke run
+    python bench/usd.py                 # 200k static, 100k × 32 animated, 5 repeats
+    python bench/usd.py --repeats 3
+    python bench/usd.py --quick         # 20k / 10k splats, for a smoke run
+
+Flags: ``--static`` (default 200,000), ``--animated`` (default 100,000), ``--frames`` (default 32),
+``--repeats`` timed rounds per group (default 5), ``--quick``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import resource
-import subprocess
 import sys
 import tempfile
-import time
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
+from _timing import Process, footer, header, interleaved, python, ratios, report
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _peak_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+SPLAT_FLOATS = 3 + 4 + 3 + 1 + 48  # means, quats, scales, opacity, SH degree 3
 
 
 def make_ply(path: Path, n: int, seed: int = 0) -> None:
@@ -54,109 +59,150 @@ def make_ply(path: Path, n: int, seed: int = 0) -> None:
     plyfile.PlyData([plyfile.PlyElement.describe(data, "vertex")]).write(str(path))
 
 
-def worker(case: str, src: str, dst: str, n: int, frames: int) -> dict:
-    """Runs inside the subprocess: one timed operation, then its peak RSS."""
+def make_npz(path: Path, n: int, frames: int, seed: int = 1) -> None:
+    """The animated asset's arrays, float32, uncompressed."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    np.savez(
+        path,
+        means=rng.normal(size=(n, 3)).astype(np.float32),
+        quats=q.astype(np.float32),
+        scales=rng.uniform(0.01, 0.1, (n, 3)).astype(np.float32),
+        opacities=rng.uniform(0, 1, n).astype(np.float32),
+        sh=(rng.normal(size=(n, 16, 3)) * 0.1).astype(np.float32),
+        times=np.arange(frames) / 24.0,
+        offsets=(rng.normal(size=(frames, n, 3)) * 0.01).astype(np.float32),
+    )
+
+
+def worker(case: str, src: str, dst: str) -> None:
+    """Runs in the child process: one operation, the same imports for ours and the floor."""
     sys.path.insert(0, str(REPO))
+    from pxr import Usd  # noqa: F401  (the floor imports USD too: both sides pay for it)
+
     import animus3d_io as a3
 
-    t0 = time.perf_counter()
-    if case == "ours-convert":
-        asset = a3.load(src)
-        a3.save(asset, dst)
+    if case == "floor-read":
+        np.fromfile(src, dtype=np.uint8)
     elif case == "ours-read":
         asset = a3.load(src)
         _ = asset.splats.sh.sum()
-    elif case == "ours-animated-write":
+        if asset.motion is not None:
+            _ = asset.motion.offsets.sum()
+    elif case in ("floor-write", "ours-write"):
+        arrays = dict(np.load(src))
+        if case == "floor-write":
+            with open(dst, "wb") as fh:
+                for a in arrays.values():
+                    a.tofile(fh)
+            return
         from animus3d_io import BakedMotion, Metadata, SplatAsset, Splats
 
-        rng = np.random.default_rng(1)
-        q = rng.normal(size=(n, 4))
-        q /= np.linalg.norm(q, axis=1, keepdims=True)
-        splats = Splats(means=rng.normal(size=(n, 3)), quats=q, scales=rng.uniform(0.01, 0.1, (n, 3)),
-                        opacities=rng.uniform(0, 1, n), sh=rng.normal(size=(n, 16, 3)) * 0.1)
-        motion = BakedMotion(times=np.arange(frames) / 24.0,
-                             offsets=rng.normal(size=(frames, n, 3)).astype(np.float32) * 0.01)
-        asset = SplatAsset(splats, motion, Metadata(name="walk", fps=24.0, frame="RUB"))
-        t0 = time.perf_counter()
-        a3.save(asset, dst)
-    elif case == "ours-animated-read":
-        asset = a3.load(src)
-        _ = asset.motion.offsets.sum()
-    elif case == "gsplat2usd":
-        from gsplat2USD.ply_reader import read_ply
-        from gsplat2USD.usd_writer import write_gaussian_splat_usd
-
-        write_gaussian_splat_usd(read_ply(src), dst, source_file=src)
+        splats = Splats(**{k: arrays[k] for k in ("means", "quats", "scales", "opacities", "sh")})
+        motion = BakedMotion(times=arrays["times"], offsets=arrays["offsets"])
+        a3.save(SplatAsset(splats, motion, Metadata(name="walk", fps=24.0, frame="RUB")), dst)
     else:
         raise SystemExit(f"unknown case {case}")
-    return {"seconds": time.perf_counter() - t0, "peak_mb": _peak_mb()}
 
 
-def run_case(case: str, src: Path | str, dst: Path | str, n: int = 0, frames: int = 0, repeats: int = 1) -> dict:
-    """The fastest of ``repeats`` fresh subprocesses (each includes importing USD), with its peak RSS."""
-    best = None
-    for _ in range(repeats):
-        out = subprocess.run([sys.executable, __file__, "--worker", case, str(src), str(dst), str(n), str(frames)],
-                             capture_output=True, text=True, check=True)
-        result = json.loads(out.stdout.strip().splitlines()[-1])
-        if best is None or result["seconds"] < best["seconds"]:
-            best = result
-    return best
+def child(case: str, src: Path | str, dst: Path | str) -> Process:
+    return Process(python(__file__, "--worker", case, str(src), str(dst)))
 
 
-def have_gsplat2usd() -> bool:
+def gsplat2usd_version() -> str | None:
     try:
         import gsplat2USD  # noqa: F401
     except ImportError:
-        return False
-    return True
+        return None
+    try:
+        return version("gsplat2usd")
+    except PackageNotFoundError:
+        return "?"
+
+
+def peaks(processes: dict[str, Process]) -> str:
+    return ", ".join(f"{k} {np.median(p.peak_mb):.0f} MB" for k, p in processes.items())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes for a smoke run")
-    parser.add_argument("--static", type=int, default=200_000)
-    parser.add_argument("--animated", type=int, default=100_000)
-    parser.add_argument("--frames", type=int, default=32)
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs (ours and gsplat2usd)")
+    parser.add_argument("--static", type=int, default=200_000, help="splats of the static case")
+    parser.add_argument("--animated", type=int, default=100_000, help="splats of the animated case")
+    parser.add_argument("--frames", type=int, default=32, help="frames of the animated case")
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved timed rounds per group (default 5)")
     args = parser.parse_args()
     n_static, n_anim = (20_000, 10_000) if args.quick else (args.static, args.animated)
+    theirs_version = gsplat2usd_version()
+    header(
+        f"USD: {n_static:,} splats SH 3 static; {n_anim:,} splats × {args.frames} frames animated",
+        gsplat2usd=theirs_version or "not installed",
+    )
     with tempfile.TemporaryDirectory(prefix="bench-usd-") as tmp:
         tmp = Path(tmp)
-        ply = tmp / "static.ply"
+        ply, ours_usdc, theirs_usdc = tmp / "static.ply", tmp / "ours.usdc", tmp / "theirs.usdc"
         make_ply(ply, n_static)
-        raw_static = n_static * (3 + 4 + 3 + 1 + 48) * 4
-        ours = run_case("ours-convert", ply, tmp / "ours.usdc", repeats=args.repeats)
-        read = run_case("ours-read", tmp / "ours.usdc", "-", repeats=args.repeats)
-        size = (tmp / "ours.usdc").stat().st_size
-        print(f"static {n_static} splats SH3  PLY→usdc  animus3d_io: {ours['seconds']:.2f} s, "
-              f"peak {ours['peak_mb']:.0f} MB; usdc {size / 1e6:.1f} MB = {size / raw_static:.3f}× raw float32 "
-              f"({raw_static / 1e6:.1f} MB)")
-        print(f"static {n_static} splats SH3  usdc→asset animus3d_io: {read['seconds']:.2f} s, "
-              f"peak {read['peak_mb']:.0f} MB")
-        if have_gsplat2usd():
-            theirs = run_case("gsplat2usd", ply, tmp / "theirs.usdc", repeats=args.repeats)
-            tsize = (tmp / "theirs.usdc").stat().st_size
-            print(f"static {n_static} splats SH3  PLY→usdc  gsplat2usd:  {theirs['seconds']:.2f} s, "
-                  f"peak {theirs['peak_mb']:.0f} MB; usdc {tsize / 1e6:.1f} MB")
-            print(f"ratio: animus3d_io is {theirs['seconds'] / ours['seconds']:.1f}× faster, "
-                  f"peak memory {ours['peak_mb'] / theirs['peak_mb']:.2f}× gsplat2usd's")
+
+        convert = {"ours": Process(python("-m", "animus3d_io", "--quiet", "convert", str(ply), str(ours_usdc)))}
+        if theirs_version:
+            convert["gsplat2usd"] = Process(python("-m", "gsplat2USD", "-i", str(ply), "-o", str(theirs_usdc)))
+        outs = {"ours": ours_usdc, "gsplat2usd": theirs_usdc}
+        times = interleaved(convert, repeats=args.repeats, prepare=lambda name: outs[name].unlink(missing_ok=True))
+        raw_static = n_static * SPLAT_FLOATS * 4
+        size = ours_usdc.stat().st_size
+        print(f"1. PLY → usdc, {n_static:,} splats (peak RSS: {peaks(convert)})")
+        if theirs_version:
+            report(
+                times,
+                "gsplat2usd",
+                {"ours": "animus3d convert", "gsplat2usd": f"gsplat2usd {theirs_version}"},
+                unit="× gsplat2usd",
+            )
+            r, lo, hi = ratios(times, "gsplat2usd", "ours")
+            mem = np.median(convert["ours"].peak_mb) / np.median(convert["gsplat2usd"].peak_mb)
+            print(
+                f"   animus3d_io is {r:.1f}× faster (per round {lo:.1f}–{hi:.1f}), "
+                f"at {mem:.2f}× gsplat2usd's peak memory"
+            )
+            print(f"   usdc size: ours {size / 1e6:.1f} MB, gsplat2usd {theirs_usdc.stat().st_size / 1e6:.1f} MB")
         else:
-            print("gsplat2usd is not installed: no baseline (pip install --no-deps gsplat2usd)")
-        anim_path = tmp / "walk.usdc"
-        w = run_case("ours-animated-write", "-", anim_path, n_anim, args.frames, repeats=args.repeats)
-        r = run_case("ours-animated-read", anim_path, "-", repeats=args.repeats)
-        asize = anim_path.stat().st_size
-        raw_anim = n_anim * (3 + 4 + 3 + 1 + 48) * 4 + args.frames * n_anim * 3 * 4
-        print(f"animated {n_anim} splats × {args.frames} frames  write {w['seconds']:.2f} s "
-              f"(peak {w['peak_mb']:.0f} MB), read {r['seconds']:.2f} s (peak {r['peak_mb']:.0f} MB); "
-              f"usdc {asize / 1e6:.1f} MB = {asize / raw_anim:.3f}× raw float32 ({raw_anim / 1e6:.1f} MB)")
-        print("(the animated usdc also holds per-frame extents and the Points fallback's positions)")
+            report(times, "ours", {"ours": "animus3d convert"})
+            print("   gsplat2usd is not installed: no baseline (pip install --no-deps gsplat2usd)")
+        print(f"   ours: {size / 1e6:.1f} MB = {size / raw_static:.3f}× raw float32 ({raw_static / 1e6:.1f} MB)")
+
+        read = {"floor": child("floor-read", ours_usdc, "-"), "ours": child("ours-read", ours_usdc, "-")}
+        times = interleaved(read, repeats=args.repeats)
+        print(f"2. usdc → asset, {n_static:,} splats (peak RSS: {peaks(read)})")
+        report(times, "floor", {"floor": "floor: imports + np.fromfile", "ours": "animus3d_io.load"}, unit="× floor")
+
+        npz, anim, raw = tmp / "walk.npz", tmp / "walk.usdc", tmp / "walk.bin"
+        make_npz(npz, n_anim, args.frames)
+        write = {"floor": child("floor-write", npz, raw), "ours": child("ours-write", npz, anim)}
+        outs = {"floor": raw, "ours": anim}
+        times = interleaved(write, repeats=args.repeats, prepare=lambda name: outs[name].unlink(missing_ok=True))
+        print(f"3. write {n_anim:,} splats × {args.frames} frames (peak RSS: {peaks(write)})")
+        report(
+            times,
+            "floor",
+            {"floor": "floor: imports + load .npz + tofile", "ours": "load .npz + animus3d_io.save"},
+            unit="× floor",
+        )
+        read = {"floor": child("floor-read", anim, "-"), "ours": child("ours-read", anim, "-")}
+        times = interleaved(read, repeats=args.repeats)
+        print(f"   read it back (peak RSS: {peaks(read)})")
+        report(times, "floor", {"floor": "floor: imports + np.fromfile", "ours": "animus3d_io.load"}, unit="× floor")
+        asize = anim.stat().st_size
+        raw_anim = n_anim * SPLAT_FLOATS * 4 + args.frames * n_anim * 3 * 4
+        print(
+            f"   usdc {asize / 1e6:.1f} MB = {asize / raw_anim:.3f}× raw float32 ({raw_anim / 1e6:.1f} MB; the usdc "
+            "also holds per-frame extents and the Points fallback's positions)"
+        )
+    footer()
 
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
-        case, src, dst, n, frames = sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]), int(sys.argv[6])
-        print(json.dumps(worker(case, src, dst, n, frames)))
+        worker(sys.argv[2], sys.argv[3], sys.argv[4])
     else:
         main()

@@ -43,8 +43,13 @@ def make_asset(n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    splats = Splats(means=rng.normal(size=(n, 3)), quats=q, scales=rng.uniform(0.01, 0.1, (n, 3)),
-                    opacities=rng.uniform(0, 1, n), sh=rng.normal(size=(n, 16, 3)) * 0.1)
+    splats = Splats(
+        means=rng.normal(size=(n, 3)),
+        quats=q,
+        scales=rng.uniform(0.01, 0.1, (n, 3)),
+        opacities=rng.uniform(0, 1, n),
+        sh=rng.normal(size=(n, 16, 3)) * 0.1,
+    )
     return SplatAsset(splats, None, Metadata(name="bench", frame="RUB"))
 
 
@@ -87,8 +92,13 @@ def run_case(case: str, path: Path, repeats: int) -> tuple[float, float]:
     """Best wall seconds and best CPU seconds of ``repeats`` fresh subprocesses."""
     wall, cpu = [], []
     for _ in range(repeats):
-        out = subprocess.run([sys.executable, __file__, "--worker", case, str(path)], capture_output=True, text=True,
-                             check=True, cwd=REPO)
+        out = subprocess.run(
+            [sys.executable, __file__, "--worker", case, str(path)],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=REPO,
+        )
         result = json.loads(out.stdout.strip().splitlines()[-1])
         wall.append(result["seconds"])
         cpu.append(result["cpu"])
@@ -117,8 +127,10 @@ def main() -> None:
             wall = ", ".join(f"{case} {t:.3f} s ({t / plain:.2f}×)" for case, (t, _) in times.items())
             cpu = ", ".join(f"{case} {c:.3f} s ({c / plain_cpu:.2f}×)" for case, (_, c) in times.items())
             print(f"{suffix} {n} splats SH3, {path.stat().st_size / 1e6:.1f} MB\n  wall: {wall}\n  cpu:  {cpu}")
-        print("cli: the child forked before pxr is imported (animus3d info/validate/convert); isolate: "
-              "load(isolate=True) with pxr already imported (spawned child); guard: the pre-checks alone")
+        print(
+            "cli: the child forked before pxr is imported (animus3d info/validate/convert); isolate: "
+            "load(isolate=True) with pxr already imported (spawned child); guard: the pre-checks alone"
+        )
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ MAGIC = b"FAKESPLAT\n"
 
 
 def read(path, **options):
-    data = json.loads(path.read_bytes()[len(MAGIC):])
+    data = json.loads(path.read_bytes()[len(MAGIC) :])
     s = Splats.empty(len(data["means"])).replace(means=np.asarray(data["means"], np.float32).reshape(-1, 3))
     return SplatAsset(s)
 

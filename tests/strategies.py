@@ -194,12 +194,29 @@ def random_asset(
     ``frame``, ``provenance``, and ``fps`` only when there is a motion.
     """
     rng = np.random.default_rng(seed)
-    s = random_splats(rng, n, sh_degree, extras, means_box=means_box, scale_range=scale_range,
-                      opacity_range=opacity_range, sh_scale=sh_scale)
+    s = random_splats(
+        rng,
+        n,
+        sh_degree,
+        extras,
+        means_box=means_box,
+        scale_range=scale_range,
+        opacity_range=opacity_range,
+        sh_scale=sh_scale,
+    )
     motion = None
     if frames or times is not None:
-        motion = random_baked_motion(rng, s, frames, fps, animate, times=times, offset_scale=offset_scale,
-                                     scale_range=scale_range, opacity_range=opacity_range)
+        motion = random_baked_motion(
+            rng,
+            s,
+            frames,
+            fps,
+            animate,
+            times=times,
+            offset_scale=offset_scale,
+            scale_range=scale_range,
+            opacity_range=opacity_range,
+        )
     md = Metadata(name=name, fps=fps if motion is not None else None, frame=frame, provenance=dict(provenance or {}))
     return SplatAsset(s, motion, md)
 
@@ -269,8 +286,14 @@ def baked_motions(draw: st.DrawFn, canonical: Splats, max_frames: int = 4) -> Ba
 
 
 @st.composite
-def assets(draw: st.DrawFn, animated: bool | None = None, max_n: int = 10, max_frames: int = 4,
-           extras: bool = True, sh_degree: int | None = None) -> SplatAsset:
+def assets(
+    draw: st.DrawFn,
+    animated: bool | None = None,
+    max_n: int = 10,
+    max_frames: int = 4,
+    extras: bool = True,
+    sh_degree: int | None = None,
+) -> SplatAsset:
     """A random :class:`SplatAsset`, static or with a BakedMotion (``animated`` None: either)."""
     s = draw(splats(min_n=1, max_n=max_n, extras=extras, sh_degree=sh_degree))
     moving = draw(st.booleans()) if animated is None else animated

@@ -46,19 +46,42 @@ BAD_ASSETS = [
     ("opacity above one", lambda: _with("opacities", 0, 1.5), "splats.opacities[0]: value 1.5", r"\[0, 1\]"),
     ("opacity below zero", lambda: _with("opacities", 4, -0.25), "splats.opacities[4]: value -0.25", r"\[0, 1\]"),
     ("bad sh count", lambda: SplatAsset(_splats().replace(sh=np.zeros((6, 5, 3)))), "splats.sh: value 5", r"\(d\+1\)²"),
-    ("quat shape", lambda: SplatAsset(_splats().replace(quats=np.zeros((6, 3)))), "splats.quats: value [6, 3]",
-     r"shape must be \[6, 4\]"),
-    ("non increasing times", lambda: SplatAsset(_splats(), _motion(times=[0.0, 0.2, 0.2])), "motion.times[1]",
-     "strictly increasing"),
-    ("offset count", lambda: SplatAsset(_splats(), _motion(offsets=np.zeros((3, 5, 3)))), "motion.offsets",
-     r"shape must be \[3, 6, 3\]"),
-    ("nan offset", lambda: SplatAsset(_splats(), _motion(offsets=np.where(np.arange(54).reshape(3, 6, 3) == 40,
-                                                                             np.nan, 0.0))),
-     "motion.offsets[(2, 1)]", "not finite"),
-    ("frame opacity", lambda: SplatAsset(_splats(), _motion(opacities=np.full((3, 6), 2.0))),
-     "motion.opacities[(0, 0)]: value 2.0", r"\[0, 1\]"),
-    ("colour space", lambda: SplatAsset(_splats(), metadata=Metadata(color_space="acescg")), "metadata.color_space",
-     "must be one of"),
+    (
+        "quat shape",
+        lambda: SplatAsset(_splats().replace(quats=np.zeros((6, 3)))),
+        "splats.quats: value [6, 3]",
+        r"shape must be \[6, 4\]",
+    ),
+    (
+        "non increasing times",
+        lambda: SplatAsset(_splats(), _motion(times=[0.0, 0.2, 0.2])),
+        "motion.times[1]",
+        "strictly increasing",
+    ),
+    (
+        "offset count",
+        lambda: SplatAsset(_splats(), _motion(offsets=np.zeros((3, 5, 3)))),
+        "motion.offsets",
+        r"shape must be \[3, 6, 3\]",
+    ),
+    (
+        "nan offset",
+        lambda: SplatAsset(_splats(), _motion(offsets=np.where(np.arange(54).reshape(3, 6, 3) == 40, np.nan, 0.0))),
+        "motion.offsets[(2, 1)]",
+        "not finite",
+    ),
+    (
+        "frame opacity",
+        lambda: SplatAsset(_splats(), _motion(opacities=np.full((3, 6), 2.0))),
+        "motion.opacities[(0, 0)]: value 2.0",
+        r"\[0, 1\]",
+    ),
+    (
+        "colour space",
+        lambda: SplatAsset(_splats(), metadata=Metadata(color_space="acescg")),
+        "metadata.color_space",
+        "must be one of",
+    ),
     ("fps", lambda: SplatAsset(_splats(), metadata=Metadata(fps=-3)), "metadata.fps: value -3", "positive"),
 ]
 
@@ -100,8 +123,9 @@ def test_float32_normalised_quaternions_pass_the_tolerance():
 def test_an_animated_asset_of_zero_splats_is_valid_and_a_bad_time_still_found() -> None:
     """Zero splats over two frames: nothing to check per splat (this used to crash in a reshape)."""
     empty = np.zeros((2, 0, 3), np.float32)
-    motion = BakedMotion(times=[0.0, 0.5], offsets=empty, quats=np.zeros((2, 0, 4)), scales=empty,
-                         opacities=np.zeros((2, 0)))
+    motion = BakedMotion(
+        times=[0.0, 0.5], offsets=empty, quats=np.zeros((2, 0, 4)), scales=empty, opacities=np.zeros((2, 0))
+    )
     assert validate(SplatAsset(Splats.empty(0), motion)) == []
     backwards = BakedMotion(times=[0.5, 0.0], offsets=empty)
     problems = validate(SplatAsset(Splats.empty(0), backwards))

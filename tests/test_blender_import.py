@@ -46,8 +46,10 @@ from animus3d_io.transforms import convert_frame
 SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "blender" / "check_blender_import.py"
 BLENDERS = {
     "4.5": ("ANIMUS3D_BPY_PYTHON", "python3.11 -m venv .venv-bpy && .venv-bpy/bin/pip install bpy==4.5.15"),
-    "5.3": ("ANIMUS3D_BPY53_PYTHON", "/root/.pyenv/versions/3.13.0/bin/python3.13 -m venv .venv-bpy53 && "
-            ".venv-bpy53/bin/pip install bpy==5.3.1"),
+    "5.3": (
+        "ANIMUS3D_BPY53_PYTHON",
+        "/root/.pyenv/versions/3.13.0/bin/python3.13 -m venv .venv-bpy53 && .venv-bpy53/bin/pip install bpy==5.3.1",
+    ),
 }
 """Blender version → (environment variable naming its Python with ``bpy``, how to make one)."""
 
@@ -162,8 +164,9 @@ def _check_usd_timing(r: dict[str, Any], fps: float, shown: list[str]) -> None:
     assert r["scene"]["fps"] == 24.0
     cmp = r["comparison"]
     assert cmp["playback_speed"] == pytest.approx(1.0)  # Blender plays 24 frames = 24 codes = 1 s
-    np.testing.assert_allclose([f["blender_frame"] for f in cmp["frames"]],
-                               np.arange(FRAMES) * TIME_CODES_PER_SECOND / fps, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        [f["blender_frame"] for f in cmp["frames"]], np.arange(FRAMES) * TIME_CODES_PER_SECOND / fps, rtol=0, atol=1e-9
+    )
     assert all(f["displayed"] == shown and f["count"] == N for f in cmp["frames"])
     assert cmp["max_abs_error"] < POSITION_TOL, cmp["frames"]
     blender = convert_frame(_asset(fps), "RFU")
@@ -175,6 +178,7 @@ def _check_usd_timing(r: dict[str, Any], fps: float, shown: list[str]) -> None:
 
 
 # Blender 4.5 ------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", USD_FILES)
 def test_blender45_reads_the_splat_prim_as_animated_points_at_the_asset_speed(blender45, name: str) -> None:
@@ -265,6 +269,7 @@ def test_blender45_gltf_flipbook_shows_one_frame_node_at_a_time(blender45, name:
 
 # Blender 5.3 ------------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", USD_FILES)
 def test_blender53_shows_the_splats_once_at_the_asset_speed(blender53, name: str) -> None:
     fps, by_name = blender53
@@ -291,7 +296,8 @@ def test_blender53_without_fallback_imports_the_same_splats(blender53) -> None:
     r = by_name["fig_nofallback.usda"]
     assert r["result"] == ["FINISHED"] and r["warnings"] == []
     assert [(o["name"], o["type"], o["pointcloud_type"]) for o in r["objects"]] == [
-        ("Splats", "POINTCLOUD", "GAUSSIAN_SPLAT")]
+        ("Splats", "POINTCLOUD", "GAUSSIAN_SPLAT")
+    ]
     _check_usd_timing(r, fps, ["Splats"])
 
 
@@ -311,7 +317,9 @@ def test_blender53_shows_a_render_purpose_fallback_on_top_of_the_splats(blender5
     r = by_name["fig_render.usda"]
     assert r["result"] == ["FINISHED"] and r["warnings"] == []
     assert [(o["name"], o["pointcloud_type"]) for o in _objects(r, "POINTCLOUD")] == [
-        ("FallbackPoints", "POINTS"), ("Splats", "GAUSSIAN_SPLAT")]
+        ("FallbackPoints", "POINTS"),
+        ("Splats", "GAUSSIAN_SPLAT"),
+    ]
     assert all(f["displayed"] == ["FallbackPoints", "Splats"] for f in r["comparison"]["frames"])
 
 
@@ -322,8 +330,9 @@ def test_blender53_default_glb_imports_as_one_splat_object_per_frame(blender53, 
     assert r["result"] == ["FINISHED"] and r["error"] is None and r["warnings"] == []
     clouds = _objects(r, "POINTCLOUD")
     assert [c["name"] for c in clouds] == [f"frame_{k:04d}" for k in range(FRAMES)]
-    assert all(c["pointcloud_type"] == "GAUSSIAN_SPLAT" and c["parent"] == "figure" and c["points"] == N
-               for c in clouds)
+    assert all(
+        c["pointcloud_type"] == "GAUSSIAN_SPLAT" and c["parent"] == "figure" and c["points"] == N for c in clouds
+    )
     for c in clouds:
         assert {a["data_path"] for a in c["object_animation"]} == {"scale"}
         assert {i for a in c["object_animation"] for i in a["interpolation"]} == {"CONSTANT"}

@@ -75,8 +75,10 @@ def test_convert_with_an_explicit_frame(tmp_path):
     asset = random_asset(seed=2, n=10)
     src = tmp_path / "a.ply"
     animus3d_io.save(asset, src)
-    assert main(["--quiet", "convert", str(src), str(tmp_path / "b.ply"), "--frame", "RUB",
-                 "--option", "frame=asset"]) == 0
+    assert (
+        main(["--quiet", "convert", str(src), str(tmp_path / "b.ply"), "--frame", "RUB", "--option", "frame=asset"])
+        == 0
+    )
     back = animus3d_io.load(tmp_path / "b.ply")
     assert back.metadata.frame.code == "RUB"
     m = asset.metadata.frame.matrix_to("RUB")
@@ -113,8 +115,12 @@ def test_info_shows_a_motion_field_stored_through_a_frame_change(tmp_path, capsy
     from animus3d_io.field.config import GridConfig
 
     asset = random_asset(seed=4, n=12)
-    config = MotionFieldConfig(bounds_min=(-2, -2, -2), bounds_max=(2, 2, 2), time_range=(0.0, 1.0),
-                               grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2))
+    config = MotionFieldConfig(
+        bounds_min=(-2, -2, -2),
+        bounds_max=(2, 2, 2),
+        time_range=(0.0, 1.0),
+        grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2),
+    )
     field = MotionField.initial(config, seed=0)
     asset = asset.replace(motion=FieldMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
     path = tmp_path / "f.usdc"
@@ -132,8 +138,12 @@ def test_bake_rebakes_a_field_stored_through_a_frame_change(tmp_path, capsys):
 
     rng = np.random.default_rng(5)
     asset = random_asset(seed=5, n=16)
-    config = MotionFieldConfig(bounds_min=(-2, -2, -2), bounds_max=(2, 2, 2), time_range=(0.0, 1.0),
-                               grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2))
+    config = MotionFieldConfig(
+        bounds_min=(-2, -2, -2),
+        bounds_max=(2, 2, 2),
+        time_range=(0.0, 1.0),
+        grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2),
+    )
     start = MotionField.initial(config, seed=0)
     arrays = {k: (v + rng.normal(scale=0.3, size=v.shape)).astype(np.float32) for k, v in start.arrays.items()}
     field = MotionField(config, arrays)
@@ -156,8 +166,14 @@ def _foreign(kind: str, tmp_path):
     if kind == "compressed ply":
         path = tmp_path / "guitar.compressed.ply"
         path.write_bytes(playcanvas_compressed(n=5))
-        return path, path, (r"PlayCanvas compressed PLY: not supported yet \(.*\); convert it to a 3DGS PLY first "
-                            r"with `splat-transform guitar\.compressed\.ply guitar\.ply`")
+        return (
+            path,
+            path,
+            (
+                r"PlayCanvas compressed PLY: not supported yet \(.*\); convert it to a 3DGS PLY first "
+                r"with `splat-transform guitar\.compressed\.ply guitar\.ply`"
+            ),
+        )
     folder = sog_folder(tmp_path)
     message = r"SOG \(PlayCanvas\) meta\.json: not supported yet \(version 2, 4 splats, .*`splat-transform meta\.json"
     return (folder / "meta.json" if kind == "sog meta.json" else folder), folder / "meta.json", message

@@ -31,8 +31,9 @@ def _ply_with_infinite_opacity(path: Path) -> Path:
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "animus3d_io", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "animus3d_io", *args], cwd=cwd, capture_output=True, text=True, timeout=120
+    )
 
 
 def test_a_warning_is_one_line_of_our_format(tmp_path: Path) -> None:
@@ -90,8 +91,10 @@ def test_reprs_are_one_short_line() -> None:
     from tests.test_motion_field import random_field, tiny_config
 
     baked = random_asset(seed=1, n=500, sh_degree=2, frames=4, name="walk")
-    assert repr(baked) == ("SplatAsset('walk', N=500, SH degree 2, motion BakedMotion(4 frames, 0..0.125 s, N=500, "
-                           "animating means, quats, scales, opacities), 24 fps, frame RDF)")
+    assert repr(baked) == (
+        "SplatAsset('walk', N=500, SH degree 2, motion BakedMotion(4 frames, 0..0.125 s, N=500, "
+        "animating means, quats, scales, opacities), 24 fps, frame RDF)"
+    )
     assert repr(baked.splats) == "Splats(N=500, SH degree 2)"
     static = random_asset(seed=1, n=3, name="")
     assert repr(static) == "SplatAsset(N=3, SH degree 1, static, frame RDF)"

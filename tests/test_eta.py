@@ -19,8 +19,9 @@ class FakeClock:
 
 def _clock(steps: int, device: str = "cpu", threshold: float = 600.0) -> tuple[StageClock, FakeClock, list[str]]:
     fake, said = FakeClock(), []
-    clock = StageClock("stage 2 (motion score distillation)", steps, device, "--iters", said.append,
-                       threshold=threshold, clock=fake)
+    clock = StageClock(
+        "stage 2 (motion score distillation)", steps, device, "--iters", said.append, threshold=threshold, clock=fake
+    )
     return clock, fake, said
 
 
@@ -30,9 +31,11 @@ def test_a_long_stage_says_how_long_and_how_to_shorten_it_once() -> None:
     clock.step_done(1)
     fake.now += 100.0
     clock.step_done(2)
-    assert said == ["animus3d: stage 2 (motion score distillation) will take about 2 h 05 min (3,000 steps at "
-                    "2.50 s per step on cpu); to shorten it: --device cuda, fewer steps (--iters), a smaller "
-                    "--resolution (or fewer --frames)"]
+    assert said == [
+        "animus3d: stage 2 (motion score distillation) will take about 2 h 05 min (3,000 steps at "
+        "2.50 s per step on cpu); to shorten it: --device cuda, fewer steps (--iters), a smaller "
+        "--resolution (or fewer --frames)"
+    ]
     assert clock.estimate == pytest.approx(7500.0)
 
 
@@ -47,8 +50,10 @@ def test_a_short_stage_says_nothing_and_cuda_gets_no_cuda_hint() -> None:
     assert len(said) == 1 and "--device cuda" not in said[0] and "on cuda" in said[0]
 
 
-@pytest.mark.parametrize(("seconds", "text"), [(12, "12 s"), (89.4, "89 s"), (600, "10 min"), (5399, "90 min"),
-                                               (5400, "1 h 30 min"), (7500, "2 h 05 min")])
+@pytest.mark.parametrize(
+    ("seconds", "text"),
+    [(12, "12 s"), (89.4, "89 s"), (600, "10 min"), (5399, "90 min"), (5400, "1 h 30 min"), (7500, "2 h 05 min")],
+)
 def test_human_duration(seconds: float, text: str) -> None:
     assert human_duration(seconds) == text
 

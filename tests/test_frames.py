@@ -15,8 +15,7 @@ from tests.strategies import all_frame_codes, random_asset
 ALL_FRAMES = all_frame_codes()
 
 
-TAGGED = {"n": 7, "sh_degree": 3, "extras": ("tag",), "scale_range": (0.01, 1.0), "sh_scale": 1.0,
-          "offset_scale": 0.1}
+TAGGED = {"n": 7, "sh_degree": 3, "extras": ("tag",), "scale_range": (0.01, 1.0), "sh_scale": 1.0, "offset_scale": 0.1}
 """The assets here: SH degree 3 (every band rotates), σ in [0.01, 1] and an integer ``tag`` extra
 that a frame change must leave untouched."""
 

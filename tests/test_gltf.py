@@ -23,18 +23,33 @@ from tests.strategies import random_asset
 CONTAINERS = [("glb", {}), ("gltf", {}), ("gltf", {"buffer": "embedded"})]
 
 
-def make_asset(seed: int, n: int = 9, degree: int = 3, frames: int = 3, changing: tuple = ("q", "s", "o"),
-               frame: str = "RDF") -> SplatAsset:
+def make_asset(
+    seed: int, n: int = 9, degree: int = 3, frames: int = 3, changing: tuple = ("q", "s", "o"), frame: str = "RDF"
+) -> SplatAsset:
     # σ in [0.01, 1] (the quantized scale encodings need σ ≤ 1), an int64 extra to carry through
-    a = random_asset(seed, n=n, sh_degree=degree, frames=frames, frame=frame, extras=("tag",),
-                     scale_range=(0.01, 1.0), sh_scale=1.0, offset_scale=0.1)
+    a = random_asset(
+        seed,
+        n=n,
+        sh_degree=degree,
+        frames=frames,
+        frame=frame,
+        extras=("tag",),
+        scale_range=(0.01, 1.0),
+        sh_scale=1.0,
+        offset_scale=0.1,
+    )
     if a.motion is None:
         return a
     m = a.motion
-    return a.replace(motion=BakedMotion(times=m.times, offsets=m.offsets,
-                                        quats=m.quats if "q" in changing else None,
-                                        scales=m.scales if "s" in changing else None,
-                                        opacities=m.opacities if "o" in changing else None))
+    return a.replace(
+        motion=BakedMotion(
+            times=m.times,
+            offsets=m.offsets,
+            quats=m.quats if "q" in changing else None,
+            scales=m.scales if "s" in changing else None,
+            opacities=m.opacities if "o" in changing else None,
+        )
+    )
 
 
 def assert_round_trip(back: SplatAsset, asset: SplatAsset, quat_tol: float = 1e-6, unit_tol: float = 1e-6) -> None:
@@ -74,8 +89,9 @@ def assert_round_trip(back: SplatAsset, asset: SplatAsset, quat_tol: float = 1e-
     container=st.sampled_from(CONTAINERS),
     frame=st.sampled_from(["RDF", "RUB", "RFU", "LUF", "RUF"]),
 )
-def test_round_trip(tmp_path: Path, seed: int, degree: int, frames: int, changing: set, mode: str,
-                    container: tuple, frame: str) -> None:
+def test_round_trip(
+    tmp_path: Path, seed: int, degree: int, frames: int, changing: set, mode: str, container: tuple, frame: str
+) -> None:
     asset = make_asset(seed, degree=degree, frames=frames, changing=tuple(changing), frame=frame)
     suffix, opts = container
     out = tmp_path / f"a{seed}_{mode}.{suffix}"
@@ -88,8 +104,10 @@ def test_round_trip(tmp_path: Path, seed: int, degree: int, frames: int, changin
     assert_round_trip(source, asset)
 
 
-@pytest.mark.parametrize(("suffix", "opts", "files"), [("glb", {}, {"w.glb"}), ("gltf", {}, {"w.gltf", "w.bin"}),
-                                                       ("gltf", {"buffer": "embedded"}, {"w.gltf"})])
+@pytest.mark.parametrize(
+    ("suffix", "opts", "files"),
+    [("glb", {}, {"w.glb"}), ("gltf", {}, {"w.gltf", "w.bin"}), ("gltf", {"buffer": "embedded"}, {"w.gltf"})],
+)
 def test_containers_write_the_expected_files(tmp_path: Path, suffix: str, opts: dict, files: set) -> None:
     written = animus3d_io.save(make_asset(1), tmp_path / f"w.{suffix}", **opts)
     assert {p.name for p in written} == files
@@ -187,9 +205,12 @@ def test_flipbook_layout(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("opts", "quat_tol", "unit_tol"),
-    [({"rotation": "short"}, 1e-8, 1e-6), ({"rotation": "byte"}, 1e-4, 1e-6),
-     ({"opacity": "ushort", "scale": "ushort"}, 1e-6, 0.5 / 65535 + 1e-7),
-     ({"opacity": "ubyte", "scale": "ubyte"}, 1e-6, 0.5 / 255 + 1e-7)],
+    [
+        ({"rotation": "short"}, 1e-8, 1e-6),
+        ({"rotation": "byte"}, 1e-4, 1e-6),
+        ({"opacity": "ushort", "scale": "ushort"}, 1e-6, 0.5 / 65535 + 1e-7),
+        ({"opacity": "ubyte", "scale": "ubyte"}, 1e-6, 0.5 / 255 + 1e-7),
+    ],
 )
 def test_quantization_tolerances(tmp_path: Path, opts: dict, quat_tol: float, unit_tol: float) -> None:
     asset = make_asset(5, n=40, frames=2)
@@ -278,8 +299,11 @@ def test_extensions_required_and_optional(tmp_path: Path) -> None:
         warnings.simplefilter("always")
         animus3d_io.load(path)
     assert any("optional extension 'EXT_unknown' is not supported" in str(w.message) for w in caught)
-    path = _foreign(tmp_path, asset, doc_patch={"extensionsUsed": ["KHR_gaussian_splatting", "EXT_needed"],
-                                                "extensionsRequired": ["EXT_needed"]})
+    path = _foreign(
+        tmp_path,
+        asset,
+        doc_patch={"extensionsUsed": ["KHR_gaussian_splatting", "EXT_needed"], "extensionsRequired": ["EXT_needed"]},
+    )
     with pytest.raises(FormatError, match=r"element 'extensionsRequired': value 'EXT_needed': the file requires"):
         animus3d_io.load(path)
 
@@ -303,8 +327,9 @@ def test_field_motion_round_trip(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     arrays = {k: (v + rng.normal(scale=0.05, size=v.shape)).astype(np.float32) for k, v in field.arrays.items()}
     field = field_mod.MotionField(config, arrays)
-    asset = SplatAsset(splats, field_mod.FieldMotion(field), Metadata(name="f", fps=4.0, frame="RDF",
-                                                                     time_range=config.time_range))
+    asset = SplatAsset(
+        splats, field_mod.FieldMotion(field), Metadata(name="f", fps=4.0, frame="RDF", time_range=config.time_range)
+    )
     out = tmp_path / "field.glb"
     animus3d_io.save(asset, out)
     back = animus3d_io.load(out, to_frame="source")
@@ -317,8 +342,9 @@ def test_field_motion_round_trip(tmp_path: Path) -> None:
     got = back.motion.to_baked(back.splats, want.times)
     np.testing.assert_allclose(got.offsets, want.offsets, atol=1e-5)
     rub = animus3d_io.load(out)  # in RUB the field is wrapped with the RDF→RUB similarity
-    np.testing.assert_allclose(rub.motion.to_baked(rub.splats, want.times).offsets,
-                               want.offsets * [1, -1, -1], atol=1e-5)
+    np.testing.assert_allclose(
+        rub.motion.to_baked(rub.splats, want.times).offsets, want.offsets * [1, -1, -1], atol=1e-5
+    )
 
 
 def _small_field_kwargs(field_mod, splats) -> dict:
@@ -365,8 +391,23 @@ def test_cli_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     animus3d_io.save(asset, src)
     out = tmp_path / "out.gltf"
     # Adapted (issue 11): `-o` now means --output in every command; writer options are `--option KEY=VALUE`.
-    assert main(["--quiet", "convert", str(src), str(out), "--frame", "RFU", "--option", "animation=flipbook",
-                 "--option", "rotation=short"]) == 0
+    assert (
+        main(
+            [
+                "--quiet",
+                "convert",
+                str(src),
+                str(out),
+                "--frame",
+                "RFU",
+                "--option",
+                "animation=flipbook",
+                "--option",
+                "rotation=short",
+            ]
+        )
+        == 0
+    )
     assert "frame RUB → RFU" in capsys.readouterr().out
     back = animus3d_io.load(out, to_frame="source")
     assert back.metadata.frame.code == "RFU" and gltf.describe(out)["animation"] == "flipbook, 2 frames"
@@ -380,8 +421,11 @@ def test_cli_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 @pytest.mark.parametrize("mode", ["morph", "flipbook"])
 def test_negative_frame_times_are_shifted_and_recovered(tmp_path: Path, mode: str) -> None:
     asset = make_asset(15, frames=3)
-    asset = asset.replace(motion=BakedMotion(times=np.array([-0.5, 0.1, 0.30000000000000004]),
-                                             offsets=asset.motion.offsets, quats=asset.motion.quats))
+    asset = asset.replace(
+        motion=BakedMotion(
+            times=np.array([-0.5, 0.1, 0.30000000000000004]), offsets=asset.motion.offsets, quats=asset.motion.quats
+        )
+    )
     out = tmp_path / "neg.glb"
     animus3d_io.save(asset, out, animation=mode)
     doc, _ = read_document(out)

@@ -33,12 +33,18 @@ def _asset(seed: int, frame: str, degree: int, frames: int) -> SplatAsset:
     means[::7, 1] = -0.0  # signed zeros must survive every path alike
     sh = (rng.normal(size=(N, (degree + 1) ** 2, 3)) * 0.5).astype(np.float32)
     sh.reshape(-1)[::11] = 0.0
-    splats = Splats(means=means, quats=q, scales=rng.uniform(0.001, 0.2, (N, 3)).astype(np.float32),
-                    opacities=rng.uniform(0, 1, N).astype(np.float32), sh=sh)
+    splats = Splats(
+        means=means,
+        quats=q,
+        scales=rng.uniform(0.001, 0.2, (N, 3)).astype(np.float32),
+        opacities=rng.uniform(0, 1, N).astype(np.float32),
+        sh=sh,
+    )
     motion = None
     if frames:
-        motion = BakedMotion(times=np.arange(frames) / 24.0,
-                             offsets=(rng.normal(size=(frames, N, 3)) * 0.01).astype(np.float32))
+        motion = BakedMotion(
+            times=np.arange(frames) / 24.0, offsets=(rng.normal(size=(frames, N, 3)) * 0.01).astype(np.float32)
+        )
     return SplatAsset(splats, motion, Metadata(name="fused", fps=24.0 if frames else None, frame=frame))
 
 
@@ -51,8 +57,12 @@ def _glb_parts(path: Path) -> tuple[dict, bytes]:
 
 
 @settings(max_examples=12, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), frame=st.sampled_from(SOURCES), degree=st.sampled_from([1, 3]),
-       frames=st.sampled_from([0, 2]))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    frame=st.sampled_from(SOURCES),
+    degree=st.sampled_from([1, 3]),
+    frames=st.sampled_from([0, 2]),
+)
 def test_fused_write_equals_writing_the_converted_asset(tmp_path_factory, seed, frame, degree, frames) -> None:
     tmp = tmp_path_factory.mktemp("fused")
     asset = _asset(seed, frame, degree, frames)

@@ -42,8 +42,13 @@ def pack(doc: dict, blob: bytes) -> bytes:
     js += b" " * (-len(js) % 4)
     blob = blob + b"\0" * (-len(blob) % 4)
     total = 12 + 8 + len(js) + 8 + len(blob)
-    return (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(blob), 0x004E4942) + blob)
+    return (
+        struct.pack("<4sII", b"glTF", 2, total)
+        + struct.pack("<II", len(js), 0x4E4F534A)
+        + js
+        + struct.pack("<II", len(blob), 0x004E4942)
+        + blob
+    )
 
 
 def attr(doc: dict, name: str) -> dict:
@@ -72,6 +77,7 @@ def _doc(f: Callable[[dict], None]) -> Mutation:
     def run(doc: dict, blob: bytes) -> tuple[dict, bytes]:
         f(doc)
         return doc, blob
+
     return run
 
 
@@ -89,46 +95,113 @@ def _count(d: dict) -> None:
 
 # (id, mutation of (json, bin), reader error regex, validate_file message substring or None)
 CASES: list[tuple[str, Mutation, str, str | None]] = [
-    ("accessor-count-too-big", _doc(lambda d: attr(d, "POSITION").update(count=1000)),
-     r"accessors\[\d+\]': property 'count': value 1000: count 1000 × stride 12 .* needs 12000 bytes", "needs 12000"),
-    ("view-past-buffer", _doc(lambda d: d["bufferViews"][0].update(byteLength=10**6)),
-     r"bufferViews\[0\]': property 'byteLength': value 1000000: .* runs past the end of buffer 0", "runs past"),
-    ("view-index", _doc(lambda d: attr(d, SCALE).update(bufferView=999)),
-     r"element 'bufferViews': value 999: index out of range", "index out of range"),
-    ("stride", _doc(lambda d: d["bufferViews"][attr(d, SH11)["bufferView"]].update(byteStride=6)),
-     r"property 'byteStride': value 6: byteStride must be a multiple of 4", "byteStride"),
-    ("misaligned-offset", _doc(lambda d: attr(d, SCALE).update(byteOffset=2)),
-     r"property 'byteOffset': value 2: byteOffset must be a non-negative multiple of 4", "multiple of 4"),
-    ("component-type", _doc(lambda d: attr(d, SCALE).update(componentType=5124)),
-     r"property 'componentType': value 5124: componentType must be one of", "componentType must be"),
-    ("missing-scale", _doc(lambda d: prim(d)["attributes"].pop(SCALE)),
-     r"property 'KHR_gaussian_splatting:SCALE': the required attribute is missing", "required attribute is missing"),
-    ("sh-incomplete", _doc(_drop_sh11),
-     r"property 'KHR_gaussian_splatting:SH_DEGREE_1_COEF_1': SH degree 1 needs every coefficient", "complete"),
+    (
+        "accessor-count-too-big",
+        _doc(lambda d: attr(d, "POSITION").update(count=1000)),
+        r"accessors\[\d+\]': property 'count': value 1000: count 1000 × stride 12 .* needs 12000 bytes",
+        "needs 12000",
+    ),
+    (
+        "view-past-buffer",
+        _doc(lambda d: d["bufferViews"][0].update(byteLength=10**6)),
+        r"bufferViews\[0\]': property 'byteLength': value 1000000: .* runs past the end of buffer 0",
+        "runs past",
+    ),
+    (
+        "view-index",
+        _doc(lambda d: attr(d, SCALE).update(bufferView=999)),
+        r"element 'bufferViews': value 999: index out of range",
+        "index out of range",
+    ),
+    (
+        "stride",
+        _doc(lambda d: d["bufferViews"][attr(d, SH11)["bufferView"]].update(byteStride=6)),
+        r"property 'byteStride': value 6: byteStride must be a multiple of 4",
+        "byteStride",
+    ),
+    (
+        "misaligned-offset",
+        _doc(lambda d: attr(d, SCALE).update(byteOffset=2)),
+        r"property 'byteOffset': value 2: byteOffset must be a non-negative multiple of 4",
+        "multiple of 4",
+    ),
+    (
+        "component-type",
+        _doc(lambda d: attr(d, SCALE).update(componentType=5124)),
+        r"property 'componentType': value 5124: componentType must be one of",
+        "componentType must be",
+    ),
+    (
+        "missing-scale",
+        _doc(lambda d: prim(d)["attributes"].pop(SCALE)),
+        r"property 'KHR_gaussian_splatting:SCALE': the required attribute is missing",
+        "required attribute is missing",
+    ),
+    (
+        "sh-incomplete",
+        _doc(_drop_sh11),
+        r"property 'KHR_gaussian_splatting:SH_DEGREE_1_COEF_1': SH degree 1 needs every coefficient",
+        "complete",
+    ),
     ("count-mismatch", _doc(_count), r"property 'KHR_gaussian_splatting:OPACITY': value 5: count differs", "differs"),
-    ("scale-type", _doc(lambda d: attr(d, SCALE).update(type="VEC4", count=4)),
-     r"property 'KHR_gaussian_splatting:SCALE': value '4 components': accessor type must be VEC3", "must be VEC3"),
-    ("zero-quat", _vals(ROT, 2, [0, 0, 0, 0]), r"row 2: property 'KHR_gaussian_splatting:ROTATION': value \[0.0, 0.0, "
-     r"0.0, 0.0\]: zero or non-finite quaternion", "not a unit quaternion"),
-    ("negative-sigma", _vals(SCALE, 3, [0.1, -0.5, 0.1]), r"row 3: .*SCALE': value \[0.1.*: σ must be ≥ 0",
-     "σ must be ≥ 0"),
-    ("opacity-range", _vals(OPAC, 1, [1.5]), r"row 1: .*OPACITY': value 1.5: opacity must be in \[0, 1\]",
-     "opacity must be in [0, 1]"),
-    ("nan-position", _vals("POSITION", 4, [np.nan, 0, 0]), r"row 4: property 'POSITION': value \[nan, 0.0, 0.0\]: "
-     "not finite", "not finite"),
-    ("required-ext", _doc(lambda d: d.update(extensionsRequired=["EXT_magic"])),
-     r"'extensionsRequired': value 'EXT_magic': the file requires an extension", "requires an extension"),
+    (
+        "scale-type",
+        _doc(lambda d: attr(d, SCALE).update(type="VEC4", count=4)),
+        r"property 'KHR_gaussian_splatting:SCALE': value '4 components': accessor type must be VEC3",
+        "must be VEC3",
+    ),
+    (
+        "zero-quat",
+        _vals(ROT, 2, [0, 0, 0, 0]),
+        r"row 2: property 'KHR_gaussian_splatting:ROTATION': value \[0.0, 0.0, "
+        r"0.0, 0.0\]: zero or non-finite quaternion",
+        "not a unit quaternion",
+    ),
+    (
+        "negative-sigma",
+        _vals(SCALE, 3, [0.1, -0.5, 0.1]),
+        r"row 3: .*SCALE': value \[0.1.*: σ must be ≥ 0",
+        "σ must be ≥ 0",
+    ),
+    (
+        "opacity-range",
+        _vals(OPAC, 1, [1.5]),
+        r"row 1: .*OPACITY': value 1.5: opacity must be in \[0, 1\]",
+        "opacity must be in [0, 1]",
+    ),
+    (
+        "nan-position",
+        _vals("POSITION", 4, [np.nan, 0, 0]),
+        r"row 4: property 'POSITION': value \[nan, 0.0, 0.0\]: "
+        "not finite",
+        "not finite",
+    ),
+    (
+        "required-ext",
+        _doc(lambda d: d.update(extensionsRequired=["EXT_magic"])),
+        r"'extensionsRequired': value 'EXT_magic': the file requires an extension",
+        "requires an extension",
+    ),
     ("version", _doc(lambda d: d["asset"].update(version="1.0")), r"asset.version must be 2.x", None),
-    ("frame-times", _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(frameTimes=[0.0])),
-     r"frameTimes has 1 entries but the animation has 2 keyframes", None),
-    ("vendor-node", _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(node=42)),
-     r"property 'animation.node': value 42: animation.node must name", "index out of range"),
+    (
+        "frame-times",
+        _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(frameTimes=[0.0])),
+        r"frameTimes has 1 entries but the animation has 2 keyframes",
+        None,
+    ),
+    (
+        "vendor-node",
+        _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(node=42)),
+        r"property 'animation.node': value 42: animation.node must name",
+        "index out of range",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("case", "mutate", "match", "problem"), CASES, ids=[c[0] for c in CASES])
-def test_malformed_is_refused_and_caught(tmp_path: Path, good: tuple[dict, bytes], case: str, mutate: Mutation,
-                                         match: str, problem: str | None) -> None:
+def test_malformed_is_refused_and_caught(
+    tmp_path: Path, good: tuple[dict, bytes], case: str, mutate: Mutation, match: str, problem: str | None
+) -> None:
     doc, blob = mutate(json.loads(json.dumps(good[0])), good[1])
     path = tmp_path / f"{case}.glb"
     path.write_bytes(pack(doc, blob))
@@ -143,18 +216,25 @@ def test_malformed_is_refused_and_caught(tmp_path: Path, good: tuple[dict, bytes
 GLB_CASES: list[tuple[str, Callable[[bytes], bytes], str]] = [
     ("too-short", lambda b: b[:16], r"element 'header': value 16: file is 16 bytes"),
     ("version-1", lambda b: b[:4] + struct.pack("<I", 1) + b[8:], r"property 'version': value 1: only GLB version 2"),
-    ("length-past-end", lambda b: b[:8] + struct.pack("<I", len(b) + 100) + b[12:],
-     r"property 'length': value \d+: header length runs past the end of the file"),
-    ("chunk-past-end", lambda b: b[:12] + struct.pack("<I", len(b)) + b[16:],
-     r"element 'chunk\[0\]': property 'chunkLength': .* runs past the declared file length"),
+    (
+        "length-past-end",
+        lambda b: b[:8] + struct.pack("<I", len(b) + 100) + b[12:],
+        r"property 'length': value \d+: header length runs past the end of the file",
+    ),
+    (
+        "chunk-past-end",
+        lambda b: b[:12] + struct.pack("<I", len(b)) + b[16:],
+        r"element 'chunk\[0\]': property 'chunkLength': .* runs past the declared file length",
+    ),
     ("bin-first", lambda b: b[:16] + struct.pack("<I", 0x004E4942) + b[20:], r"the first chunk must be JSON"),
     ("bad-json", lambda b: b[:20] + b"{nope" + b[25:], r"element 'json': not valid JSON"),
 ]
 
 
 @pytest.mark.parametrize(("case", "corrupt", "match"), GLB_CASES, ids=[c[0] for c in GLB_CASES])
-def test_corrupt_glb_container(tmp_path: Path, good: tuple[dict, bytes], case: str,
-                               corrupt: Callable[[bytes], bytes], match: str) -> None:
+def test_corrupt_glb_container(
+    tmp_path: Path, good: tuple[dict, bytes], case: str, corrupt: Callable[[bytes], bytes], match: str
+) -> None:
     path = tmp_path / f"{case}.glb"
     path.write_bytes(corrupt(pack(*good)))
     with pytest.raises(FormatError, match=match):
@@ -173,11 +253,16 @@ def _gltf_with_uri(tmp_path: Path, good: tuple[dict, bytes], uri: str, length: i
 
 @pytest.mark.parametrize(
     ("uri", "match"),
-    [("../outside.bin", "the URI escapes the file's folder"), ("/etc/hostname", "absolute paths are refused"),
-     ("file:///etc/hostname", "only relative file URIs"), ("https://example.com/a.bin", "only relative file URIs"),
-     ("missing.bin", "the buffer file does not exist"), ("sub%2F..%2F..%2Fx.bin", "escapes the file's folder"),
-     ("data:application/octet-stream;base64,@@@@", "invalid base64"),
-     ("data:text/plain;base64,AAAA", "data URIs must start with one of")],
+    [
+        ("../outside.bin", "the URI escapes the file's folder"),
+        ("/etc/hostname", "absolute paths are refused"),
+        ("file:///etc/hostname", "only relative file URIs"),
+        ("https://example.com/a.bin", "only relative file URIs"),
+        ("missing.bin", "the buffer file does not exist"),
+        ("sub%2F..%2F..%2Fx.bin", "escapes the file's folder"),
+        ("data:application/octet-stream;base64,@@@@", "invalid base64"),
+        ("data:text/plain;base64,AAAA", "data URIs must start with one of"),
+    ],
 )
 def test_buffer_uris(tmp_path: Path, good: tuple[dict, bytes], uri: str, match: str) -> None:
     (tmp_path / "outside.bin").write_bytes(good[1])
@@ -206,28 +291,50 @@ def test_external_and_data_uri_buffers_read(tmp_path: Path, good: tuple[dict, by
 SEMANTIC: list[tuple[str, Mutation, str]] = [
     ("triangles", _doc(lambda d: prim(d).update(mode=4)), "must use mode 0 (POINTS)"),
     ("no-mode", _doc(lambda d: prim(d).pop("mode")), "must use mode 0 (POINTS)"),
-    ("no-kernel", _doc(lambda d: prim(d)["extensions"]["KHR_gaussian_splatting"].pop("kernel")),
-     "schema: 'kernel' is a required property"),
-    ("bad-colorspace", _doc(lambda d: prim(d)["extensions"]["KHR_gaussian_splatting"].update(colorSpace="p3")),
-     "schema: 'p3' is not one of"),
+    (
+        "no-kernel",
+        _doc(lambda d: prim(d)["extensions"]["KHR_gaussian_splatting"].pop("kernel")),
+        "schema: 'kernel' is a required property",
+    ),
+    (
+        "bad-colorspace",
+        _doc(lambda d: prim(d)["extensions"]["KHR_gaussian_splatting"].update(colorSpace="p3")),
+        "schema: 'p3' is not one of",
+    ),
     ("non-unit-quat", _vals(ROT, 0, [0.0, 0.0, 0.0, 2.0]), "not a unit quaternion"),
-    ("rotation-ubyte", _doc(lambda d: attr(d, ROT).update(componentType=5121, normalized=True)),
-     "component type not allowed"),
+    (
+        "rotation-ubyte",
+        _doc(lambda d: attr(d, ROT).update(componentType=5121, normalized=True)),
+        "component type not allowed",
+    ),
     ("not-listed", _doc(lambda d: d.update(extensionsUsed=["ANIMUS3D_splat_asset"])), "is used but not listed"),
-    ("vendor-schema", _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(mode="video")),
-     "schema: 'video' is not one of"),
-    ("vendor-unknown-key", _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"].update(colour=1)),
-     "schema: Additional properties are not allowed"),
-    ("vendor-times", _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(frameTimes=[1, 0])),
-     "times must be strictly increasing"),
-    ("target-count", _doc(lambda d: d["accessors"][prim(d)["targets"][1]["POSITION"]].update(count=3)),
-     "count differs from POSITION's 6"),
+    (
+        "vendor-schema",
+        _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(mode="video")),
+        "schema: 'video' is not one of",
+    ),
+    (
+        "vendor-unknown-key",
+        _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"].update(colour=1)),
+        "schema: Additional properties are not allowed",
+    ),
+    (
+        "vendor-times",
+        _doc(lambda d: d["extensions"]["ANIMUS3D_splat_asset"]["animation"].update(frameTimes=[1, 0])),
+        "times must be strictly increasing",
+    ),
+    (
+        "target-count",
+        _doc(lambda d: d["accessors"][prim(d)["targets"][1]["POSITION"]].update(count=3)),
+        "count differs from POSITION's 6",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("case", "mutate", "message"), SEMANTIC, ids=[c[0] for c in SEMANTIC])
-def test_validate_file_catches_semantic_errors(tmp_path: Path, good: tuple[dict, bytes], case: str,
-                                               mutate: Mutation, message: str) -> None:
+def test_validate_file_catches_semantic_errors(
+    tmp_path: Path, good: tuple[dict, bytes], case: str, mutate: Mutation, message: str
+) -> None:
     doc, blob = mutate(json.loads(json.dumps(good[0])), good[1])
     path = tmp_path / f"{case}.glb"
     path.write_bytes(pack(doc, blob))

@@ -22,14 +22,21 @@ IGNORED = {"MESH_PRIMITIVE_INVALID_ATTRIBUTE"}  # the validator predates KHR_gau
 
 pytestmark = [
     pytest.mark.node,
-    pytest.mark.skipif(not (NODE_DIR / "node_modules").is_dir() or shutil.which("node") is None,
-                       reason="tools/node/node_modules is absent (run: npm ci --prefix tools/node) or node missing"),
+    pytest.mark.skipif(
+        not (NODE_DIR / "node_modules").is_dir() or shutil.which("node") is None,
+        reason="tools/node/node_modules is absent (run: npm ci --prefix tools/node) or node missing",
+    ),
 ]
 
 
 def khronos_report(path: Path) -> dict:
-    out = subprocess.run(["node", str(NODE_DIR / "validate_gltf.mjs"), str(path)], capture_output=True, text=True,
-                         check=True, timeout=120)
+    out = subprocess.run(
+        ["node", str(NODE_DIR / "validate_gltf.mjs"), str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
     return json.loads(out.stdout)
 
 
@@ -39,11 +46,16 @@ def errors(report: dict) -> list[dict]:
 
 @pytest.mark.parametrize(
     ("suffix", "opts", "frames"),
-    [("glb", {}, 0), ("glb", {}, 3), ("glb", {"animation": "flipbook"}, 3), ("gltf", {}, 2),
-     ("gltf", {"buffer": "embedded", "animation": "flipbook"}, 2),
-     ("glb", {"rotation": "byte", "opacity": "ubyte", "scale": "ushort"}, 2),
-     ("glb", {"rotation": "short", "opacity": "ushort", "scale": "ubyte", "animation": "flipbook"}, 2),
-     ("glb", {"sh_degree": 0, "color_fallback": False}, 2)],
+    [
+        ("glb", {}, 0),
+        ("glb", {}, 3),
+        ("glb", {"animation": "flipbook"}, 3),
+        ("gltf", {}, 2),
+        ("gltf", {"buffer": "embedded", "animation": "flipbook"}, 2),
+        ("glb", {"rotation": "byte", "opacity": "ubyte", "scale": "ushort"}, 2),
+        ("glb", {"rotation": "short", "opacity": "ushort", "scale": "ubyte", "animation": "flipbook"}, 2),
+        ("glb", {"sh_degree": 0, "color_fallback": False}, 2),
+    ],
     ids=["static", "morph", "flipbook", "gltf-bin", "gltf-embedded", "quant-a", "quant-b-flipbook", "sh0"],
 )
 def test_khronos_validator_accepts_our_files(tmp_path: Path, suffix: str, opts: dict, frames: int) -> None:
@@ -76,8 +88,13 @@ def _ply_arrays(path: Path) -> dict[str, np.ndarray]:
     if rest:
         sh = np.concatenate([sh, np.stack([v[n] for n in rest], 1).reshape(-1, 3, k - 1).transpose(0, 2, 1)], 1)
     quats, _ = normalize_quats(np.stack([v[f"rot_{i}"] for i in range(4)], 1))
-    return {"means": np.stack([v["x"], v["y"], v["z"]], 1), "sh": sh, "quats": quats,
-            "scales": exp_scale(np.stack([v[f"scale_{i}"] for i in range(3)], 1)), "opacities": sigmoid(v["opacity"])}
+    return {
+        "means": np.stack([v["x"], v["y"], v["z"]], 1),
+        "sh": sh,
+        "quats": quats,
+        "scales": exp_scale(np.stack([v[f"scale_{i}"] for i in range(3)], 1)),
+        "opacities": sigmoid(v["opacity"]),
+    }
 
 
 def _sh3_ply(path: Path, n: int = 40) -> None:

@@ -49,8 +49,13 @@ def guarded(code: str, timeout: float = 120, memory_gb: float = 4) -> subprocess
     limit = int(memory_gb * 2**30)
     prelude = f"import resource\nresource.setrlimit(resource.RLIMIT_AS, ({limit}, {limit}))\n"
     try:
-        return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(code)], cwd=REPO, capture_output=True,
-                              text=True, timeout=timeout)
+        return subprocess.run(
+            [sys.executable, "-c", prelude + textwrap.dedent(code)],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
     except subprocess.TimeoutExpired:
         pytest.fail(f"still running after {timeout} s (runaway work)")
 
@@ -91,7 +96,7 @@ def glb_parts(path: Path) -> tuple[dict, bytearray]:
     data = path.read_bytes()
     jlen = struct.unpack_from("<I", data, 12)[0]
     blen = struct.unpack_from("<I", data, 20 + jlen)[0]
-    return json.loads(data[20:20 + jlen]), bytearray(data[28 + jlen:28 + jlen + blen])
+    return json.loads(data[20 : 20 + jlen]), bytearray(data[28 + jlen : 28 + jlen + blen])
 
 
 def pack_glb(doc: dict | bytes, blob: bytes) -> bytes:
@@ -99,8 +104,13 @@ def pack_glb(doc: dict | bytes, blob: bytes) -> bytes:
     js += b" " * (-len(js) % 4)
     blob = bytes(blob) + b"\0" * (-len(blob) % 4)
     total = 28 + len(js) + len(blob)
-    return (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(blob), 0x004E4942) + blob)
+    return (
+        struct.pack("<4sII", b"glTF", 2, total)
+        + struct.pack("<II", len(js), 0x4E4F534A)
+        + js
+        + struct.pack("<II", len(blob), 0x004E4942)
+        + blob
+    )
 
 
 def set_accessor_row(doc: dict, blob: bytearray, accessor: int, row: int, values: list[float]) -> None:
@@ -108,7 +118,7 @@ def set_accessor_row(doc: dict, blob: bytearray, accessor: int, row: int, values
     view = doc["bufferViews"][acc["bufferView"]]
     stride = view.get("byteStride", 4 * len(values))
     off = view.get("byteOffset", 0) + acc.get("byteOffset", 0) + row * stride
-    blob[off:off + 4 * len(values)] = np.asarray(values, "<f4").tobytes()
+    blob[off : off + 4 * len(values)] = np.asarray(values, "<f4").tobytes()
 
 
 def edited_glb(tmp: Path, edit: Callable[[dict, bytearray], None], frames: int = 0, **options: object) -> Path:
@@ -142,6 +152,7 @@ def set_attr(name: str, row: int, value: object, code: float | None = None) -> C
         values = list(attr.Get(time))
         values[row] = value
         attr.Set(type(attr.Get(time))(values), time)
+
     return edit
 
 
@@ -172,12 +183,17 @@ def field_asset(seed: int = 0):
     from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig
     from animus3d_io.field.config import GridConfig, MLPConfig
 
-    config = MotionFieldConfig(bounds_min=(-2, -2, -2), bounds_max=(2, 2, 2), frames=3,
-                               grid=GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
-                               mlp=MLPConfig(trunk_width=4, head_width=4))
+    config = MotionFieldConfig(
+        bounds_min=(-2, -2, -2),
+        bounds_max=(2, 2, 2),
+        frames=3,
+        grid=GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
+        mlp=MLPConfig(trunk_width=4, head_width=4),
+    )
     asset = random_asset(seed, n=6, sh_degree=0)
-    return asset.replace(motion=FieldMotion(MotionField.initial(config, seed=0)),
-                         metadata=asset.metadata.replace(frame="RUB", fps=4.0))
+    return asset.replace(
+        motion=FieldMotion(MotionField.initial(config, seed=0)), metadata=asset.metadata.replace(frame="RUB", fps=4.0)
+    )
 
 
 def runaway(config: dict) -> dict:
@@ -199,8 +215,11 @@ def deep_usda(tmp: Path, depth: int = 100_000, name: str = "deep.usda") -> Path:
 @pytest.mark.slow
 def test_a_usda_with_100000_nested_dictionaries_is_refused_before_usd_parses_it(tmp_path: Path) -> None:
     message = load_in_child(deep_usda(tmp_path))
-    assert re.search(r"deep\.usda: line 3: brackets \(\{, \( or \[\) nest deeper than 1000 levels; OpenUSD's usda "
-                     r"parser recurses once per level and crashes", message), message
+    assert re.search(
+        r"deep\.usda: line 3: brackets \(\{, \( or \[\) nest deeper than 1000 levels; OpenUSD's usda "
+        r"parser recurses once per level and crashes",
+        message,
+    ), message
 
 
 def test_the_nesting_check_skips_strings_comments_and_asset_paths(tmp_path: Path) -> None:
@@ -227,8 +246,11 @@ def test_a_usdz_holding_a_deep_usda_names_the_layer(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_a_usdz_whose_inner_usdc_crashes_usd_gives_a_located_error_with_isolate(tmp_path: Path) -> None:
     path = DATA / "crate_dictionary_count.usdz"
-    with pytest.raises(FormatError, match=r"USD parser crashed \(signal 11, SIGSEGV\) reading .*"
-                                          r"crate_dictionary_count\.usdz; the file is corrupt or hostile") as caught:
+    with pytest.raises(
+        FormatError,
+        match=r"USD parser crashed \(signal 11, SIGSEGV\) reading .*"
+        r"crate_dictionary_count\.usdz; the file is corrupt or hostile",
+    ) as caught:
         animus3d_io.load(path, isolate=True)
     assert caught.value.signal == 11 and caught.value.path == str(path)
 
@@ -282,28 +304,42 @@ def _version(data: bytearray, sections: dict) -> None:
 
 
 CRATE_CASES = [
-    ("tokens-count", _tokens_count, r"c\.usdc: element 'crate section': value 2147483648: section TOKENS: "
-                                    r"2147483648 tokens in \d+ bytes compressed to \d+: more than"),
+    (
+        "tokens-count",
+        _tokens_count,
+        r"c\.usdc: element 'crate section': value 2147483648: section TOKENS: "
+        r"2147483648 tokens in \d+ bytes compressed to \d+: more than",
+    ),
     ("strings-count", _strings_count, r"section STRINGS: 2147483648 entries: more than its \d+ bytes can hold"),
     ("paths-count", _paths_count, r"section PATHS: 2147483648 entries: more than its \d+ bytes can hold"),
-    ("toc-offset", _toc_offset, r"element 'crate header': value \d+: the table of contents is at byte \d+, outside "
-                                r"the \d+-byte crate"),
-    ("section-range", _section_range, r"element 'crate table of contents': .*section 'TOKENS': bytes \d+\.\.\d+ lie "
-                                      r"outside the \d+-byte crate"),
+    (
+        "toc-offset",
+        _toc_offset,
+        r"element 'crate header': value \d+: the table of contents is at byte \d+, outside "
+        r"the \d+-byte crate",
+    ),
+    (
+        "section-range",
+        _section_range,
+        r"element 'crate table of contents': .*section 'TOKENS': bytes \d+\.\.\d+ lie "
+        r"outside the \d+-byte crate",
+    ),
     ("version", _version, r"element 'crate header': value '1\.8\.0': crate version 1\.8\.0: not a version"),
 ]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("case", "corrupt", "match"), CRATE_CASES, ids=[c[0] for c in CRATE_CASES])
-def test_crate_headers_are_checked_before_usd_reads_them(tmp_path: Path, case: str, corrupt: Callable,
-                                                        match: str) -> None:
+def test_crate_headers_are_checked_before_usd_reads_them(
+    tmp_path: Path, case: str, corrupt: Callable, match: str
+) -> None:
     """Counts of 2³¹ stalled USD for minutes (allocating before checking); each is refused in microseconds."""
     path, data, sections = _crate(tmp_path)
     corrupt(data, sections)
     path.write_bytes(bytes(data))
-    message = load_in_child(path) if case.endswith("count") else str(pytest.raises(FormatError, animus3d_io.load,
-                                                                                   path).value)
+    message = (
+        load_in_child(path) if case.endswith("count") else str(pytest.raises(FormatError, animus3d_io.load, path).value)
+    )
     assert re.search(match, message), message
 
 
@@ -322,8 +358,11 @@ def test_a_runaway_trunk_depth_in_a_safetensors_field_is_refused(tmp_path: Path)
     config = json.dumps(runaway(field.config.to_json()))
     path.write_bytes(safetensors.numpy.save(dict(field.arrays), metadata={METADATA_KEY: config}))
     message = load_in_child(path, "animus3d_io.field.load_field")
-    assert re.search(r"f\.safetensors: property \"metadata 'animus3d\.motion_field\.config'\": motion field config "
-                     r"does not match motion_field_config\.schema\.json: " + RUNAWAY, message), message
+    assert re.search(
+        r"f\.safetensors: property \"metadata 'animus3d\.motion_field\.config'\": motion field config "
+        r"does not match motion_field_config\.schema\.json: " + RUNAWAY,
+        message,
+    ), message
 
 
 @pytest.mark.slow
@@ -334,8 +373,9 @@ def test_a_runaway_trunk_depth_in_a_glb_field_is_refused(tmp_path: Path) -> None
     runaway(doc["extensions"]["ANIMUS3D_splat_asset"]["motionField"]["config"])
     path.write_bytes(pack_glb(doc, blob))
     message = load_in_child(path)
-    assert re.search(r"f\.glb: property 'extensions\.ANIMUS3D_splat_asset\.motionField\.config': .*" + RUNAWAY,
-                     message), message
+    assert re.search(
+        r"f\.glb: property 'extensions\.ANIMUS3D_splat_asset\.motionField\.config': .*" + RUNAWAY, message
+    ), message
 
 
 @pytest.mark.slow
@@ -360,8 +400,10 @@ def test_every_integer_of_the_field_schema_has_the_python_maximum() -> None:
         "grid.multires": props["grid"]["properties"]["multires"]["items"],
         "grid.features": props["grid"]["properties"]["features"],
         "time.frames": props["time"]["properties"]["frames"],
-        **{f"mlp.{k}": props["mlp"]["properties"][k] for k in ("trunk_width", "trunk_depth", "head_width",
-                                                                "head_depth")},
+        **{
+            f"mlp.{k}": props["mlp"]["properties"][k]
+            for k in ("trunk_width", "trunk_depth", "head_width", "head_depth")
+        },
     }
     assert {k: (v["minimum"], v["maximum"]) for k, v in found.items()} == LIMITS
     assert props["grid"]["properties"]["multires"]["maxItems"] == 8 and props["heads"]["maxItems"] == 4
@@ -386,6 +428,7 @@ def _zero_accessor(name: str, count: int) -> Callable[[dict, bytearray], None]:
         acc.pop("bufferView")
         acc.pop("byteOffset", None)
         acc["count"] = count
+
     return edit
 
 
@@ -394,17 +437,24 @@ def test_a_gltf_accessor_without_buffer_view_cannot_allocate_its_count(tmp_path:
     """10⁸ VEC3 floats allocated 1.2 GB before the count was compared with POSITION's; 10¹² raised MemoryError."""
     path = edited_glb(tmp_path, _zero_accessor(name, count))
     error = under_memory_cap(lambda: animus3d_io.load(path))
-    assert re.search(rf"h\.glb: element 'accessors\[\d+\]': property 'count': value {count}: count {count} without a "
-                     r"bufferView: such an accessor is all zeros, and this file's buffers can give values to at most "
-                     r"\d+ vertices", str(error)), error
+    assert re.search(
+        rf"h\.glb: element 'accessors\[\d+\]': property 'count': value {count}: count {count} without a "
+        r"bufferView: such an accessor is all zeros, and this file's buffers can give values to at most "
+        r"\d+ vertices",
+        str(error),
+    ), error
 
 
 def test_an_ascii_ply_cannot_declare_1e12_rows_of_a_second_element(tmp_path: Path) -> None:
-    path = ascii_ply(tmp_path, [ROW, ROW], extra_header="element face 1000000000000\nproperty list uchar int "
-                                                         "vertex_indices")
+    path = ascii_ply(
+        tmp_path, [ROW, ROW], extra_header="element face 1000000000000\nproperty list uchar int vertex_indices"
+    )
     error = under_memory_cap(lambda: animus3d_io.load(path))
-    assert re.search(r"a\.ply: element 'face': value 1000000000000: the header declares 1000000000000 rows but the "
-                     r"\d+ bytes left in the file after the rows before it can hold at most \d+ ASCII rows", str(error))
+    assert re.search(
+        r"a\.ply: element 'face': value 1000000000000: the header declares 1000000000000 rows but the "
+        r"\d+ bytes left in the file after the rows before it can hold at most \d+ ASCII rows",
+        str(error),
+    )
 
 
 # --------------------------------------------------------------------------- 4. raw exceptions, located
@@ -437,12 +487,14 @@ def _gltf_400_digits(tmp: Path) -> Path:
     def edit(doc: dict, blob: bytearray) -> None:
         del doc["extensions"]  # read as another tool's file: the node transform is applied
         doc["nodes"][0]["translation"] = [10**400, 0, 0]
+
     return edited_glb(tmp, edit)
 
 
 def _sequence_deep(tmp: Path) -> Path:
-    return sequence(tmp, lambda d: d.update(provenance={"x": 1}),
-                    text=lambda raw: raw.replace('"x": 1', '"x": ' + _deep()))
+    return sequence(
+        tmp, lambda d: d.update(provenance={"x": 1}), text=lambda raw: raw.replace('"x": 1', '"x": ' + _deep())
+    )
 
 
 def _safetensors_deep(tmp: Path) -> Path:
@@ -466,12 +518,14 @@ def _usd_tf_error(tmp: Path) -> Path:
 
 def retyped(name: str, type_name: str, value: object) -> Callable:
     """An edit that authors ``name`` in the layer with another type than the schema's (USD's API refuses that)."""
+
     def edit(stage, prim) -> None:
         from pxr import Sdf
 
         spec = stage.GetRootLayer().GetPrimAtPath(prim.GetPath())
         spec.RemoveProperty(spec.properties[name])
         Sdf.AttributeSpec(spec, name, Sdf.ValueTypeNames.Find(type_name)).default = value
+
     return edit
 
 
@@ -491,6 +545,7 @@ def _usd_extra_dtype(tmp: Path) -> Path:
     def edit(stage, prim) -> None:
         attr = next(a for a in prim.GetAttributes() if a.GetName().startswith("animus3d:extras:"))
         attr.SetCustomDataByKey("animus3d:dtype", "garbage")
+
     return edited_usd(tmp, edit, asset=random_asset(2, n=6, sh_degree=0, extras=True))
 
 
@@ -503,38 +558,72 @@ def _sequence_long_bytes(tmp: Path) -> Path:
 
 
 RAW_CASES = [
-    ("ascii-ply-non-ascii-byte", _ply_non_ascii,
-     r"a\.ply: element 'vertex': row 1: byte 0xe9 at offset \d+ is not ASCII; an ASCII PLY body holds only ASCII"),
+    (
+        "ascii-ply-non-ascii-byte",
+        _ply_non_ascii,
+        r"a\.ply: element 'vertex': row 1: byte 0xe9 at offset \d+ is not ASCII; an ASCII PLY body holds only ASCII",
+    ),
     ("glb-deep-json", _glb_deep, r"deep\.glb: element 'json': " + DEEP),
     ("gltf-deep-json-sniffed", _gltf_deep_sniffed, r"deep\.gltf: element 'json': " + DEEP),
-    ("gltf-200-deep-json", _gltf_200_deep, r"deep200\.gltf: element 'json': at JSON pointer '/extras/0/0/0/0/0/0/0/0/"
-                                           r"0/…': nested deeper than 64 levels"),
-    ("gltf-400-digit-integer", _gltf_400_digits,
-     r"h\.glb: element 'json': at JSON pointer '/nodes/0/translation/0': value '10000000000000000000…\(401 characters\)"
-     r"': an integer of 401 digits does not fit in 64 bits"),
+    (
+        "gltf-200-deep-json",
+        _gltf_200_deep,
+        r"deep200\.gltf: element 'json': at JSON pointer '/extras/0/0/0/0/0/0/0/0/"
+        r"0/…': nested deeper than 64 levels",
+    ),
+    (
+        "gltf-400-digit-integer",
+        _gltf_400_digits,
+        r"h\.glb: element 'json': at JSON pointer '/nodes/0/translation/0': value '10000000000000000000…\(401 characters\)"  # noqa: E501
+        r"': an integer of 401 digits does not fit in 64 bits",
+    ),
     ("sequence-deep-json", _sequence_deep, r"seq/sequence\.json: " + DEEP),
-    ("safetensors-deep-header", _safetensors_deep,
-     r"deep\.safetensors: property 'header': safetensors header: " + DEEP),
+    (
+        "safetensors-deep-header",
+        _safetensors_deep,
+        r"deep\.safetensors: property 'header': safetensors header: " + DEEP,
+    ),
     ("ply-comment-deep-json", _ply_comment_deep, r"a\.ply: comment 'animus3d name': " + DEEP),
-    ("usd-tf-error-after-open", _usd_tf_error,
-     r"crate_corrupt_value\.usdz: element '/x/Splats': USD failed while reading the stage's values: Corrupt asset "
-     r".*exception thrown unpacking a value"),
-    ("usd-wrongly-typed-scales", _usd_wrong_type,
-     r"h\.usda: element '/random/Splats': property 'scales': holds a FloatArray, not the float3\[\] the schema "
-     r"defines"),
-    ("usd-sh-degree-a-string", _usd_degree_string,
-     r"h\.usda: element '/random/Splats': property 'radiance:sphericalHarmonicsDegree': value 'three': must be an int"),
-    ("usd-metadata-json-a-list", _usd_metadata_list,
-     r"h\.usda: element '/random/Splats': property 'customData:animus3d:metadata': value '\[1\]': our metadata JSON "
-     r"is unreadable \('list' object has no attribute 'get'\)"),
-    ("usd-extra-dtype-garbage", _usd_extra_dtype,
-     r"h\.usda: element '/random/Splats': a value of the wrong type or size \(TypeError: data type 'garbage' not "
-     r"understood\)"),
-    ("sequence-frame-name-too-long", _sequence_long_name,
-     r"seq/sequence\.json: at JSON pointer '/frames/0/file': 'a{20,}…a+\.ply' is too long"),
-    ("sequence-frame-name-too-many-bytes", _sequence_long_bytes,
-     r"seq/sequence\.json: value 'é+\.\.\.: at JSON pointer '/frames/0/file': frame 0: not a usable file name "
-     r"\(File name too long\)"),
+    (
+        "usd-tf-error-after-open",
+        _usd_tf_error,
+        r"crate_corrupt_value\.usdz: element '/x/Splats': USD failed while reading the stage's values: Corrupt asset "
+        r".*exception thrown unpacking a value",
+    ),
+    (
+        "usd-wrongly-typed-scales",
+        _usd_wrong_type,
+        r"h\.usda: element '/random/Splats': property 'scales': holds a FloatArray, not the float3\[\] the schema "
+        r"defines",
+    ),
+    (
+        "usd-sh-degree-a-string",
+        _usd_degree_string,
+        r"h\.usda: element '/random/Splats': property 'radiance:sphericalHarmonicsDegree': value 'three': must be an int",  # noqa: E501
+    ),
+    (
+        "usd-metadata-json-a-list",
+        _usd_metadata_list,
+        r"h\.usda: element '/random/Splats': property 'customData:animus3d:metadata': value '\[1\]': our metadata JSON "
+        r"is unreadable \('list' object has no attribute 'get'\)",
+    ),
+    (
+        "usd-extra-dtype-garbage",
+        _usd_extra_dtype,
+        r"h\.usda: element '/random/Splats': a value of the wrong type or size \(TypeError: data type 'garbage' not "
+        r"understood\)",
+    ),
+    (
+        "sequence-frame-name-too-long",
+        _sequence_long_name,
+        r"seq/sequence\.json: at JSON pointer '/frames/0/file': 'a{20,}…a+\.ply' is too long",
+    ),
+    (
+        "sequence-frame-name-too-many-bytes",
+        _sequence_long_bytes,
+        r"seq/sequence\.json: value 'é+\.\.\.: at JSON pointer '/frames/0/file': frame 0: not a usable file name "
+        r"\(File name too long\)",
+    ),
 ]
 
 
@@ -558,6 +647,7 @@ def test_raw_exceptions_become_located_format_errors(tmp_path: Path, case: str, 
 def _glb_inf_scale(tmp: Path) -> Path:
     def edit(doc: dict, blob: bytearray) -> None:
         set_accessor_row(doc, blob, doc["meshes"][0]["primitives"][0]["attributes"][SCALE], 3, [np.inf, 0.1, 0.1])
+
     return edited_glb(tmp, edit)
 
 
@@ -565,6 +655,7 @@ def _glb_nan_morph(tmp: Path) -> Path:
     def edit(doc: dict, blob: bytearray) -> None:
         target = doc["meshes"][0]["primitives"][0]["targets"][1]
         set_accessor_row(doc, blob, target["POSITION"], 2, [np.nan, 0.0, 0.0])
+
     return edited_glb(tmp, edit, frames=3, animation="morph")
 
 
@@ -572,10 +663,15 @@ def _glb_inf_morph_scale(tmp: Path) -> Path:
     def edit(doc: dict, blob: bytearray) -> None:
         target = doc["meshes"][0]["primitives"][0]["targets"][0]
         set_accessor_row(doc, blob, target[SCALE], 4, [np.inf, 0.0, 0.0])
+
     asset = random_asset(1, n=6, sh_degree=1, frames=2)
-    asset = asset.replace(motion=asset.motion.__class__(times=asset.motion.times, offsets=asset.motion.offsets,
-                                                        scales=np.stack([asset.splats.scales * (1 + k)
-                                                                         for k in range(2)])))
+    asset = asset.replace(
+        motion=asset.motion.__class__(
+            times=asset.motion.times,
+            offsets=asset.motion.offsets,
+            scales=np.stack([asset.splats.scales * (1 + k) for k in range(2)]),
+        )
+    )
     path = tmp / "h.glb"
     animus3d_io.save(asset, path, animation="morph")
     doc, blob = glb_parts(path)
@@ -617,42 +713,85 @@ def _usd_negative_sigma(tmp: Path) -> Path:
 
 
 INVALID_CASES = [
-    ("usd-nan-position", _usd_nan_position,
-     r"h\.usda: element '/random/Splats': row 2: property 'positions': value \[nan, 0\.0, 0\.0\]: not finite: NaN or "
-     r"Inf \(1 splat in all\)"),
-    ("usd-zero-quaternion", _usd_quat,
-     r"element '/random/Splats': row 2: property 'orientations': value \[0\.0, 0\.0, 0\.0, 0\.0\]: zero or not finite"),
-    ("usd-negative-sigma", _usd_negative_sigma,
-     r"element '/random/Splats': row 1: property 'scales': value \[-0\.5, 0\.1.*\]: σ must be finite and ≥ 0"),
-    ("usd-alpha-above-1", _usd_value("opacities", 4, 1.5),
-     r"element '/random/Splats': row 4: property 'opacities': value 1\.5: α must be in \[0, 1\]"),
-    ("usd-negative-time-codes-per-second", _usd_tcps,
-     r"h\.usda: element 'layer metadata': property 'timeCodesPerSecond': value -24\.0: must be a positive, finite"),
-    ("usd-nan-in-a-time-sample", _nan_sample_code,
-     r"element '/random/Splats': row 1: property 'positions': value \[nan, 0\.0, 0\.0\]: at time code 1: not finite"),
-    ("glb-infinite-sigma", _glb_inf_scale,
-     r"h\.glb: element 'meshes\[0\]': row 3: property 'KHR_gaussian_splatting:SCALE': value \[inf, 0\.1.*\]: "
-     r"not finite"),
-    ("glb-nan-in-a-morph-target", _glb_nan_morph,
-     r"h\.glb: element 'meshes\[0\]\.primitives': row 2: property 'POSITION': value \[nan, .*\]: at keyframe 1 "
-     r"\(morph targets\): not finite"),
-    ("glb-infinite-sigma-in-a-morph-target", _glb_inf_morph_scale,
-     r"h\.glb: element 'meshes\[0\]\.primitives': row 4: property 'KHR_gaussian_splatting:SCALE': value \[inf, .*\]: "
-     r"at keyframe 0 \(morph targets\): σ must be finite and ≥ 0"),
-    ("sequence-nan-fps", lambda tmp: sequence(tmp, text=lambda raw: re.sub(r'"fps": [0-9.]+', '"fps": NaN', raw)),
-     r"seq/sequence\.json: at JSON pointer '/fps': value 'NaN': NaN and Infinity are not JSON numbers"),
-    ("sequence-infinite-meters-per-unit",
-     lambda tmp: sequence(tmp, text=lambda raw: re.sub(r'"meters_per_unit": [0-9.]+', '"meters_per_unit": Infinity',
-                                                       raw)),
-     r"at JSON pointer '/meters_per_unit': value 'Infinity': NaN and Infinity are not JSON numbers"),
-    ("sequence-1e400-time-range", lambda tmp: sequence(tmp, lambda d: d.update(time_range=[0.0, 1.0]),
-                                                       text=lambda raw: raw.replace("1.0\n ]", "1e400\n ]")),
-     r"at JSON pointer '/time_range/1': value '1e400': the number is too large for a 64-bit float"),
-    ("sequence-nan-frame-time", lambda tmp: sequence(tmp, lambda d: d["frames"][1].update(time=float("nan"))),
-     r"at JSON pointer '/frames/1/time': value 'NaN': NaN and Infinity are not JSON numbers"),
-    ("sequence-reversed-time-range", lambda tmp: sequence(tmp, lambda d: d.update(time_range=[2.0, 1.0])),
-     r"seq/sequence\.json: property 'manifest\.time_range': value \[2\.0, 1\.0\]: must be two times in seconds, "
-     r"start ≤ end"),
+    (
+        "usd-nan-position",
+        _usd_nan_position,
+        r"h\.usda: element '/random/Splats': row 2: property 'positions': value \[nan, 0\.0, 0\.0\]: not finite: NaN or "  # noqa: E501
+        r"Inf \(1 splat in all\)",
+    ),
+    (
+        "usd-zero-quaternion",
+        _usd_quat,
+        r"element '/random/Splats': row 2: property 'orientations': value \[0\.0, 0\.0, 0\.0, 0\.0\]: zero or not finite",  # noqa: E501
+    ),
+    (
+        "usd-negative-sigma",
+        _usd_negative_sigma,
+        r"element '/random/Splats': row 1: property 'scales': value \[-0\.5, 0\.1.*\]: σ must be finite and ≥ 0",
+    ),
+    (
+        "usd-alpha-above-1",
+        _usd_value("opacities", 4, 1.5),
+        r"element '/random/Splats': row 4: property 'opacities': value 1\.5: α must be in \[0, 1\]",
+    ),
+    (
+        "usd-negative-time-codes-per-second",
+        _usd_tcps,
+        r"h\.usda: element 'layer metadata': property 'timeCodesPerSecond': value -24\.0: must be a positive, finite",
+    ),
+    (
+        "usd-nan-in-a-time-sample",
+        _nan_sample_code,
+        r"element '/random/Splats': row 1: property 'positions': value \[nan, 0\.0, 0\.0\]: at time code 1: not finite",
+    ),
+    (
+        "glb-infinite-sigma",
+        _glb_inf_scale,
+        r"h\.glb: element 'meshes\[0\]': row 3: property 'KHR_gaussian_splatting:SCALE': value \[inf, 0\.1.*\]: "
+        r"not finite",
+    ),
+    (
+        "glb-nan-in-a-morph-target",
+        _glb_nan_morph,
+        r"h\.glb: element 'meshes\[0\]\.primitives': row 2: property 'POSITION': value \[nan, .*\]: at keyframe 1 "
+        r"\(morph targets\): not finite",
+    ),
+    (
+        "glb-infinite-sigma-in-a-morph-target",
+        _glb_inf_morph_scale,
+        r"h\.glb: element 'meshes\[0\]\.primitives': row 4: property 'KHR_gaussian_splatting:SCALE': value \[inf, .*\]: "  # noqa: E501
+        r"at keyframe 0 \(morph targets\): σ must be finite and ≥ 0",
+    ),
+    (
+        "sequence-nan-fps",
+        lambda tmp: sequence(tmp, text=lambda raw: re.sub(r'"fps": [0-9.]+', '"fps": NaN', raw)),
+        r"seq/sequence\.json: at JSON pointer '/fps': value 'NaN': NaN and Infinity are not JSON numbers",
+    ),
+    (
+        "sequence-infinite-meters-per-unit",
+        lambda tmp: sequence(
+            tmp, text=lambda raw: re.sub(r'"meters_per_unit": [0-9.]+', '"meters_per_unit": Infinity', raw)
+        ),
+        r"at JSON pointer '/meters_per_unit': value 'Infinity': NaN and Infinity are not JSON numbers",
+    ),
+    (
+        "sequence-1e400-time-range",
+        lambda tmp: sequence(
+            tmp, lambda d: d.update(time_range=[0.0, 1.0]), text=lambda raw: raw.replace("1.0\n ]", "1e400\n ]")
+        ),
+        r"at JSON pointer '/time_range/1': value '1e400': the number is too large for a 64-bit float",
+    ),
+    (
+        "sequence-nan-frame-time",
+        lambda tmp: sequence(tmp, lambda d: d["frames"][1].update(time=float("nan"))),
+        r"at JSON pointer '/frames/1/time': value 'NaN': NaN and Infinity are not JSON numbers",
+    ),
+    (
+        "sequence-reversed-time-range",
+        lambda tmp: sequence(tmp, lambda d: d.update(time_range=[2.0, 1.0])),
+        r"seq/sequence\.json: property 'manifest\.time_range': value \[2\.0, 1\.0\]: must be two times in seconds, "
+        r"start ≤ end",
+    ),
 ]
 
 
@@ -681,8 +820,11 @@ def test_a_sequence_frame_that_links_outside_the_folder_is_refused(tmp_path: Pat
     outside = tmp_path / "elsewhere.ply"
     (folder / "frame_0001.ply").rename(outside)
     (folder / "frame_0001.ply").symlink_to(outside)
-    with pytest.raises(FormatError, match=r"seq/sequence\.json: value 'frame_0001\.ply': at JSON pointer "
-                                          r"'/frames/1/file': frame 1 is a link to a file outside the sequence folder"):
+    with pytest.raises(
+        FormatError,
+        match=r"seq/sequence\.json: value 'frame_0001\.ply': at JSON pointer "
+        r"'/frames/1/file': frame 1 is a link to a file outside the sequence folder",
+    ):
         animus3d_io.load(folder)
 
 
@@ -694,8 +836,9 @@ def test_a_canonical_linked_to_a_file_that_is_not_a_ply_is_refused_without_echoi
     (folder / "canonical.ply").symlink_to(secret)
     with pytest.raises(FormatError) as caught:
         animus3d_io.load(folder)
-    assert re.search(r"canonical\.ply: not a PLY file: its first line is not 'ply' \(the PLY magic\)$",
-                     str(caught.value)), caught.value
+    assert re.search(
+        r"canonical\.ply: not a PLY file: its first line is not 'ply' \(the PLY magic\)$", str(caught.value)
+    ), caught.value
     assert "SECRET" not in str(caught.value) and "0:0" not in str(caught.value)
 
 
@@ -725,17 +868,19 @@ CLI_CASES = [  # (command, file, message, in a child process: the file crashed t
 ]
 
 
-@pytest.mark.parametrize(("command", "build", "match", "child"), CLI_CASES,
-                         ids=[f"{c[0]}-{i}" for i, c in enumerate(CLI_CASES)])
-def test_the_cli_prints_one_located_line_and_no_traceback(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                                         command: str, build: Callable, match: str,
-                                                         child: bool) -> None:
+@pytest.mark.parametrize(
+    ("command", "build", "match", "child"), CLI_CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CLI_CASES)]
+)
+def test_the_cli_prints_one_located_line_and_no_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture, command: str, build: Callable, match: str, child: bool
+) -> None:
     path = build(tmp_path)
     argv = ["--quiet", command, str(path)] + ([str(tmp_path / "out.ply")] if command in ("convert", "bake") else [])
     argv += ["--fps", "24"] if command == "bake" else []
     if child:  # the real command, which forks its reader before importing pxr
-        result = subprocess.run([sys.executable, "-m", "animus3d_io", *argv], cwd=REPO, capture_output=True,
-                                text=True, timeout=120)
+        result = subprocess.run(
+            [sys.executable, "-m", "animus3d_io", *argv], cwd=REPO, capture_output=True, text=True, timeout=120
+        )
         status, out, err = result.returncode, result.stdout, result.stderr
     else:
         status = main(argv)

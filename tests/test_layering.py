@@ -41,6 +41,7 @@ TRAIN_FORBIDDEN = ("animus3d_io.formats", "animus3d_io.registry")
 # list cannot go stale.
 TRAIN_FORMATS_ALLOWED: dict[tuple[str, str], str] = {}
 
+
 @dataclass(frozen=True)
 class Import:
     """One imported module, as one ``import`` or ``from ... import`` statement names it."""
@@ -258,6 +259,7 @@ def a_cycle(graph: dict[str, list[Import]], component: list[str]) -> list[Import
 
 def describe_cycles(graph: dict[str, list[Import]], root: Path) -> list[str]:
     """One paragraph per cycle: its modules, then each import that closes it, with file:line."""
+
     def line(edge: Import) -> str:
         kind = " (inside a function)" if edge.in_function else ""
         return f"  {edge.where(root)}: {edge.source} imports {edge.target}{kind}"

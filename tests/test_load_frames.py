@@ -104,7 +104,8 @@ def test_assume_frame_is_refused_where_the_file_records_its_frame(files, fmt, la
         animus3d_io.load(path, assume_frame="RDF")
     assert str(caught.value) == (
         f"{path}: {label} records its coordinate frame, so assume_frame='RDF' does not apply (it labels the data "
-        f"of formats whose files may record none: {LABELLED}); to_frame='RDF' converts the asset after reading")
+        f"of formats whose files may record none: {LABELLED}); to_frame='RDF' converts the asset after reading"
+    )
     error = caught.value
     assert error.path == str(path) and error.format == label and error.role == "reader"
     assert error.option == "assume_frame" and error.value == "RDF"
@@ -172,7 +173,8 @@ def test_a_bad_to_frame_is_a_located_option_error_before_reading(files, value):
     with pytest.raises(OptionError) as caught:
         animus3d_io.load(files["gltf"], to_frame=value)
     assert str(caught.value).startswith(
-        f"{files['gltf']}: value {value!r}: load option to_frame: expected 'source' or a coordinate frame code")
+        f"{files['gltf']}: value {value!r}: load option to_frame: expected 'source' or a coordinate frame code"
+    )
     assert caught.value.option == "to_frame" and caught.value.format == "glTF"
 
 
@@ -186,14 +188,17 @@ def test_the_gltf_reader_no_longer_converts_to_a_frame_code(files):
 
 
 # --------------------------------------------------------------------------- the deprecated frame=
-@pytest.mark.parametrize(("fmt", "given", "new"), [
-    ("ply", "RUB", {"assume_frame": "RUB"}),
-    ("ply-sequence", "RFU", {"assume_frame": "RFU"}),
-    ("gltf", "source", {"to_frame": "source"}),
-    ("gltf", "RFU", {"to_frame": "RFU"}),
-    ("gltf", None, {}),
-    ("usd", "RDF", {"to_frame": "RDF"}),
-])
+@pytest.mark.parametrize(
+    ("fmt", "given", "new"),
+    [
+        ("ply", "RUB", {"assume_frame": "RUB"}),
+        ("ply-sequence", "RFU", {"assume_frame": "RFU"}),
+        ("gltf", "source", {"to_frame": "source"}),
+        ("gltf", "RFU", {"to_frame": "RFU"}),
+        ("gltf", None, {}),
+        ("usd", "RDF", {"to_frame": "RDF"}),
+    ],
+)
 def test_deprecated_frame_warns_and_means_the_new_keyword(files, fmt, given, new):
     path = _need(files, fmt)
     name = "assume_frame" if fmt.startswith("ply") else "to_frame"

@@ -285,9 +285,7 @@ def test_only_lora_parameters_get_gradients_and_the_base_stays_bit_identical(wei
     seen = []
 
     def log(step, terms):
-        seen.append(
-            {n for n, p in prior.unet.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
-        )
+        seen.append({n for n, p in prior.unet.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0})
 
     losses = prior.fit_static_adapter(
         _static_sampler(), PriorCondition(STATIC, 1.0, "static"), 3, 1e-3, torch.Generator().manual_seed(0), log

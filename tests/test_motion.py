@@ -42,9 +42,7 @@ def test_quaternion_matrix_round_trip(seed):
     back = matrix_to_quat(quat_to_matrix(q))
     np.testing.assert_allclose(np.abs(np.sum(back * q, axis=1)), 1.0, atol=1e-9)
     r = rng.normal(size=(8, 4))
-    np.testing.assert_allclose(
-        quat_to_matrix(quat_multiply(q, r)), quat_to_matrix(q) @ quat_to_matrix(r), atol=1e-9
-    )
+    np.testing.assert_allclose(quat_to_matrix(quat_multiply(q, r)), quat_to_matrix(q) @ quat_to_matrix(r), atol=1e-9)
 
 
 def _canon(n=4):
@@ -112,9 +110,12 @@ def test_every_kind_of_motion_is_a_motion():
     c = _canon()
     baked = BakedMotion(times=[0.0, 1.0], offsets=np.zeros((2, c.count, 3)))
     config = MotionFieldConfig(
-        bounds_min=(-1.0, -1.0, -1.0), bounds_max=(1.0, 1.0, 1.0), time_range=(0.0, 1.0),
+        bounds_min=(-1.0, -1.0, -1.0),
+        bounds_max=(1.0, 1.0, 1.0),
+        time_range=(0.0, 1.0),
         grid=GridConfig(resolution=(2, 2, 2, 2), multires=(1,), features=2),
-        mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1), heads=("dpos",),
+        mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1),
+        heads=("dpos",),
     )
     field = FieldMotion(MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()}))
     wrapped = TransformedMotion(field, Similarity(rotation=np.diag([1.0, -1.0, -1.0])))

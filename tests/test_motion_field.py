@@ -55,8 +55,13 @@ def random_field(config: MotionFieldConfig, seed: int = 0, scale: float = 0.5) -
 
 
 _TINY = tiny_config()
-IN_TINY_BOUNDS = {"sh_degree": 0, "means_box": (_TINY.bounds_min, _TINY.bounds_max), "scale_range": (0.01, 0.1),
-                  "opacity_range": (0.05, 0.95), "sh_scale": 0.3}
+IN_TINY_BOUNDS = {
+    "sh_degree": 0,
+    "means_box": (_TINY.bounds_min, _TINY.bounds_max),
+    "scale_range": (0.01, 0.1),
+    "opacity_range": (0.05, 0.95),
+    "sh_scale": 0.3,
+}
 """``random_splats`` options for these tests: means inside ``tiny_config()``'s bounds, small σ and α
 away from 0 and 1 (the dopacity head adds in logit space)."""
 
@@ -80,8 +85,12 @@ def reference_offsets(field: MotionField, means: np.ndarray, t: float) -> dict[s
                 pb = (coord[b] + 1) / 2 * (plane.shape[2] - 1)
                 i, j = min(int(np.floor(pa)), plane.shape[1] - 2), min(int(np.floor(pb)), plane.shape[2] - 2)
                 u, v = pa - i, pb - j
-                f = f * ((1 - u) * (1 - v) * plane[:, i, j] + (1 - u) * v * plane[:, i, j + 1]
-                         + u * (1 - v) * plane[:, i + 1, j] + u * v * plane[:, i + 1, j + 1])
+                f = f * (
+                    (1 - u) * (1 - v) * plane[:, i, j]
+                    + (1 - u) * v * plane[:, i, j + 1]
+                    + u * (1 - v) * plane[:, i + 1, j]
+                    + u * v * plane[:, i + 1, j + 1]
+                )
             feats.append(f)
         h = np.concatenate(feats)
         for k in range(cfg.mlp.trunk_depth):
@@ -148,8 +157,9 @@ def test_time_planes_at_one_make_the_field_static():
 
 
 # ---------------------------------------------------------------------------------- hand-built fields
-def linear_field(direction: np.ndarray, space_plane: str | None = None, space_axis: int | None = None,
-                 resolution=(5, 6, 7, 9)) -> MotionField:
+def linear_field(
+    direction: np.ndarray, space_plane: str | None = None, space_axis: int | None = None, resolution=(5, 6, 7, 9)
+) -> MotionField:
     """A field with ``dx = direction · τ`` (or ``direction · u_axis · τ`` when a space plane encodes u).
 
     One feature, one level: the xt plane holds τ at its texels (bilinear interpolation of a linear
@@ -158,21 +168,26 @@ def linear_field(direction: np.ndarray, space_plane: str | None = None, space_ax
     feature f into relu(f), relu(−f), the hidden head layer passes both, the last layer subtracts.
     """
     cfg = MotionFieldConfig(
-        bounds_min=(-2.0, 0.0, 1.0), bounds_max=(2.0, 3.0, 5.0), time_range=(1.0, 3.0),
+        bounds_min=(-2.0, 0.0, 1.0),
+        bounds_max=(2.0, 3.0, 5.0),
+        time_range=(1.0, 3.0),
         grid=GridConfig(resolution=resolution, multires=(1,), features=1),
-        mlp=MLPConfig(trunk_width=2, trunk_depth=1, head_width=2, head_depth=2), heads=("dpos",),
+        mlp=MLPConfig(trunk_width=2, trunk_depth=1, head_width=2, head_depth=2),
+        heads=("dpos",),
     )
     arrays = {}
     for name, shape in cfg.array_shapes().items():
         arrays[name] = np.ones(shape, np.float32)
     rt = cfg.grid.resolution[3]
-    arrays["level0.plane_xt"] = np.broadcast_to(np.linspace(-1, 1, rt, dtype=np.float32), cfg.array_shapes()[
-        "level0.plane_xt"]).copy()
+    arrays["level0.plane_xt"] = np.broadcast_to(
+        np.linspace(-1, 1, rt, dtype=np.float32), cfg.array_shapes()["level0.plane_xt"]
+    ).copy()
     if space_plane is not None:
         shape = cfg.array_shapes()[f"level0.plane_{space_plane}"]
         ramp = np.linspace(-1, 1, shape[1 + space_axis], dtype=np.float32)
-        arrays[f"level0.plane_{space_plane}"] = (ramp[None, :, None] if space_axis == 0 else ramp[None, None, :]) * \
-            np.ones(shape, np.float32)
+        arrays[f"level0.plane_{space_plane}"] = (
+            ramp[None, :, None] if space_axis == 0 else ramp[None, None, :]
+        ) * np.ones(shape, np.float32)
     arrays["mlp.trunk.0.weight"] = np.array([[1.0], [-1.0]], np.float32)
     arrays["mlp.trunk.0.bias"] = np.zeros(2, np.float32)
     arrays["head.dpos.0.weight"] = np.eye(2, dtype=np.float32)
@@ -224,11 +239,14 @@ def test_points_outside_the_bounds_are_clamped_never_nan():
     np.testing.assert_array_equal(late.dmeans, end.dmeans)
 
 
-@pytest.mark.parametrize("bad,match", [
-    (np.array([[0.0, 0.0, 0.0], [0.0, np.nan, 0.0]]), r"means: row 1: .*not finite"),
-    (np.array([[np.inf, 0.0, 0.0]]), r"means: row 0: .*not finite"),
-    (np.zeros((4, 2)), r"means: shape \[4, 2\]: must be \[N, 3\]"),
-])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.array([[0.0, 0.0, 0.0], [0.0, np.nan, 0.0]]), r"means: row 1: .*not finite"),
+        (np.array([[np.inf, 0.0, 0.0]]), r"means: row 0: .*not finite"),
+        (np.zeros((4, 2)), r"means: shape \[4, 2\]: must be \[N, 3\]"),
+    ],
+)
 def test_bad_positions_raise_located_errors(bad, match):
     with pytest.raises(ValueError, match=match):
         evaluate(random_field(tiny_config()), bad, 1.0)
@@ -292,8 +310,9 @@ def test_field_motion_cache_and_rebake():
     stale = FieldMotion(random_field(tiny_config(), seed=12, scale=0.2), fresh)
     problems = stale.cache_problems(splats)
     assert problems and problems[0].attribute == "motion.baked.offsets"
-    np.testing.assert_allclose(motion.sample(1.3, splats).means,
-                               bake_field(field, splats, np.array([1.3])).frame(0, splats).means, atol=1e-6)
+    np.testing.assert_allclose(
+        motion.sample(1.3, splats).means, bake_field(field, splats, np.array([1.3])).frame(0, splats).means, atol=1e-6
+    )
 
 
 def test_validate_reports_a_bad_cache_under_motion_baked():
@@ -323,15 +342,27 @@ def test_array_names_and_summary():
 
 configs = st.builds(
     lambda res, mult, f, tw, td, hw, hd, heads, t0, dt, lo, ext, frames: MotionFieldConfig(
-        bounds_min=lo, bounds_max=tuple(a + b for a, b in zip(lo, ext)), time_range=(t0, t0 + dt), frames=frames,
+        bounds_min=lo,
+        bounds_max=tuple(a + b for a, b in zip(lo, ext)),
+        time_range=(t0, t0 + dt),
+        frames=frames,
         grid=GridConfig(resolution=res, multires=mult, features=f),
         mlp=MLPConfig(trunk_width=tw, trunk_depth=td, head_width=hw, head_depth=hd),
-        heads=("dpos",) + heads),
-    st.tuples(*[st.integers(2, 64)] * 4), st.lists(st.integers(1, 4), min_size=1, max_size=3).map(tuple),
-    st.integers(1, 64), st.integers(1, 128), st.integers(1, 3), st.integers(1, 128), st.integers(1, 3),
+        heads=("dpos",) + heads,
+    ),
+    st.tuples(*[st.integers(2, 64)] * 4),
+    st.lists(st.integers(1, 4), min_size=1, max_size=3).map(tuple),
+    st.integers(1, 64),
+    st.integers(1, 128),
+    st.integers(1, 3),
+    st.integers(1, 128),
+    st.integers(1, 3),
     st.sampled_from([(), ("drot",), ("drot", "dscale"), ("dopacity", "drot", "dscale")]),
-    st.floats(-100, 100), st.floats(0.01, 100),
-    st.tuples(*[st.floats(-1e3, 1e3)] * 3), st.tuples(*[st.floats(1e-3, 1e3)] * 3), st.integers(2, 200),
+    st.floats(-100, 100),
+    st.floats(0.01, 100),
+    st.tuples(*[st.floats(-1e3, 1e3)] * 3),
+    st.tuples(*[st.floats(1e-3, 1e3)] * 3),
+    st.integers(2, 200),
 )
 
 
@@ -360,24 +391,27 @@ def _mutate(path, value):
     return data
 
 
-@pytest.mark.parametrize("data,match", [
-    (_mutate(("format",), "kplanes"), r"format: value 'kplanes'"),
-    (_mutate(("version",), 2), r"version: value 2"),
-    (_mutate(("grid", "resolution"), [64, 64, 64]), r"grid/resolution: value \[64, 64, 64\]"),
-    (_mutate(("grid", "resolution"), [64, 64, 1, 25]), r"grid/resolution/2: value 1"),
-    (_mutate(("grid", "combine_planes"), "sum"), r"grid/combine_planes: value 'sum'"),
-    (_mutate(("grid", "align_corners"), False), r"grid/align_corners: value False"),
-    (_mutate(("time", "range"), [0.0]), r"time/range: value \[0.0\]"),
-    (_mutate(("time", "range"), [1.0, 1.0]), r"time_range \[1.0, 1.0\]: must be finite with t1 > t0"),
-    (_mutate(("bounds", "max"), [1.0, -1.0, 0.0]), r"bounds min .* max .*: must be finite with max > min"),
-    (_mutate(("mlp", "trunk_depth"), 0), r"mlp/trunk_depth: value 0"),
-    (_mutate(("mlp",), KeyError), r"'mlp' is a required property"),
-    (_mutate(("heads",), [{"name": "drot"}]), r"heads \['drot'\]: need 'dpos' first"),
-    (_mutate(("heads",), [{"name": "dpos", "size": 4}]), r"head 'dpos': size 4: must be 3"),
-    (_mutate(("heads",), [{"name": "dpos", "apply": "logit_add"}]), r"head 'dpos': apply 'logit_add'"),
-    (_mutate(("heads",), [{"name": "dcolor"}]), r"heads/0/name: value 'dcolor'"),
-    (_mutate(("extra",), 1), r"Additional properties are not allowed \('extra'"),
-])
+@pytest.mark.parametrize(
+    "data,match",
+    [
+        (_mutate(("format",), "kplanes"), r"format: value 'kplanes'"),
+        (_mutate(("version",), 2), r"version: value 2"),
+        (_mutate(("grid", "resolution"), [64, 64, 64]), r"grid/resolution: value \[64, 64, 64\]"),
+        (_mutate(("grid", "resolution"), [64, 64, 1, 25]), r"grid/resolution/2: value 1"),
+        (_mutate(("grid", "combine_planes"), "sum"), r"grid/combine_planes: value 'sum'"),
+        (_mutate(("grid", "align_corners"), False), r"grid/align_corners: value False"),
+        (_mutate(("time", "range"), [0.0]), r"time/range: value \[0.0\]"),
+        (_mutate(("time", "range"), [1.0, 1.0]), r"time_range \[1.0, 1.0\]: must be finite with t1 > t0"),
+        (_mutate(("bounds", "max"), [1.0, -1.0, 0.0]), r"bounds min .* max .*: must be finite with max > min"),
+        (_mutate(("mlp", "trunk_depth"), 0), r"mlp/trunk_depth: value 0"),
+        (_mutate(("mlp",), KeyError), r"'mlp' is a required property"),
+        (_mutate(("heads",), [{"name": "drot"}]), r"heads \['drot'\]: need 'dpos' first"),
+        (_mutate(("heads",), [{"name": "dpos", "size": 4}]), r"head 'dpos': size 4: must be 3"),
+        (_mutate(("heads",), [{"name": "dpos", "apply": "logit_add"}]), r"head 'dpos': apply 'logit_add'"),
+        (_mutate(("heads",), [{"name": "dcolor"}]), r"heads/0/name: value 'dcolor'"),
+        (_mutate(("extra",), 1), r"Additional properties are not allowed \('extra'"),
+    ],
+)
 def test_malformed_configs_are_refused_with_located_messages(data, match):
     with pytest.raises(ValueError, match=match):
         MotionFieldConfig.from_json(data)
@@ -390,16 +424,25 @@ def _arrays_with(change):
     return cfg, arrays
 
 
-@pytest.mark.parametrize("change,match", [
-    (lambda a: a.pop("level1.plane_zt"), r"property 'level1.plane_zt': motion field array missing"),
-    (lambda a: a.update(bogus=np.zeros(3, np.float32)), r"property 'bogus': unexpected motion field array"),
-    (lambda a: a.update({"mlp.trunk.0.bias": np.zeros(9, np.float32)}),
-     r"property 'mlp.trunk.0.bias': value \[9\]: shape must be \[8\]"),
-    (lambda a: a.update({"head.dpos.1.weight": np.zeros((3, 6), np.float16)}),
-     r"property 'head.dpos.1.weight': value 'float16': motion field arrays must be float32"),
-    (lambda a: a.update({"level0.plane_xy": np.full((3, 5, 6), np.nan, np.float32)}),
-     r"property 'level0.plane_xy': value nan: not finite at index \[0, 0, 0\]"),
-])
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        (lambda a: a.pop("level1.plane_zt"), r"property 'level1.plane_zt': motion field array missing"),
+        (lambda a: a.update(bogus=np.zeros(3, np.float32)), r"property 'bogus': unexpected motion field array"),
+        (
+            lambda a: a.update({"mlp.trunk.0.bias": np.zeros(9, np.float32)}),
+            r"property 'mlp.trunk.0.bias': value \[9\]: shape must be \[8\]",
+        ),
+        (
+            lambda a: a.update({"head.dpos.1.weight": np.zeros((3, 6), np.float16)}),
+            r"property 'head.dpos.1.weight': value 'float16': motion field arrays must be float32",
+        ),
+        (
+            lambda a: a.update({"level0.plane_xy": np.full((3, 5, 6), np.nan, np.float32)}),
+            r"property 'level0.plane_xy': value nan: not finite at index \[0, 0, 0\]",
+        ),
+    ],
+)
 def test_malformed_arrays_are_refused_with_located_messages(change, match):
     cfg, arrays = _arrays_with(change)
     with pytest.raises(FormatError, match=match):

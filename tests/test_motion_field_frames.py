@@ -182,8 +182,11 @@ def test_field_sees_its_own_canonical_splats_after_every_frame_change(monkeypatc
     spy.seen.clear()
     assert out.time_range == asset.motion.time_range
     for k, t in enumerate(TIMES):
-        _assert_same_splats(baked.frame(k, out.splats), _converted(want.frame(k, asset.splats), "RDF", target),
-                            what=f"{target} frame {k}")
+        _assert_same_splats(
+            baked.frame(k, out.splats),
+            _converted(want.frame(k, asset.splats), "RDF", target),
+            what=f"{target} frame {k}",
+        )
         got = out.splats_at(t)
         spy.assert_all_exactly(asset.splats)
         want_t = _converted(asset.motion.sample(t, asset.splats), "RDF", target)
@@ -202,16 +205,21 @@ def test_field_sees_its_own_canonical_splats_through_chains(monkeypatch, chain):
     baked = out.baked_motion(TIMES)
     spy.assert_all_exactly(asset.splats)
     for k in range(TIMES.size):
-        _assert_same_splats(baked.frame(k, out.splats), _converted(want.frame(k, asset.splats), "RDF", target),
-                            what=f"{chain} frame {k}")
+        _assert_same_splats(
+            baked.frame(k, out.splats),
+            _converted(want.frame(k, asset.splats), "RDF", target),
+            what=f"{chain} frame {k}",
+        )
     # the default bake (metadata fps over the field's range) and the field's own bake agree too
     default = out.baked_motion()
     spy.assert_all_exactly(asset.splats)
     own = asset.motion.to_baked(asset.splats, default.times)
     for k in range(default.num_frames):
-        np.testing.assert_allclose(_rotations(default.frame(k, out.splats).quats),
-                                   _rotations(_converted(own.frame(k, asset.splats), "RDF", target).quats),
-                                   atol=2e-5)
+        np.testing.assert_allclose(
+            _rotations(default.frame(k, out.splats).quats),
+            _rotations(_converted(own.frame(k, asset.splats), "RDF", target).quats),
+            atol=2e-5,
+        )
 
 
 def test_field_sees_its_own_canonical_splats_through_a_general_similarity(monkeypatch):
@@ -226,9 +234,13 @@ def test_field_sees_its_own_canonical_splats_through_a_general_similarity(monkey
     want = asset.motion.to_baked(asset.splats, TIMES)
     spy.seen.clear()
     for k in range(TIMES.size):
-        ref = convert_frame(transform_asset(convert_frame(SplatAsset(want.frame(k, asset.splats), None,
-                                                                     asset.metadata.replace(fps=None)), "RUB"),
-                                            matrix), "FLU").splats
+        ref = convert_frame(
+            transform_asset(
+                convert_frame(SplatAsset(want.frame(k, asset.splats), None, asset.metadata.replace(fps=None)), "RUB"),
+                matrix,
+            ),
+            "FLU",
+        ).splats
         got = baked.frame(k, out.splats)
         np.testing.assert_allclose(got.means, ref.means, atol=2e-5)
         np.testing.assert_allclose(_rotations(got.quats), _rotations(ref.quats), atol=2e-5)
@@ -279,8 +291,9 @@ def test_rdf_field_asset_saved_and_loaded_keeps_its_rotations(tmp_path, suffix):
         want = _converted(own.frame(k, asset.splats), "RDF", frame)
         for name, baked in (("stored", stored), ("re-evaluated", fresh)):
             got = baked.frame(k, back.splats)
-            np.testing.assert_allclose(_rotations(got.quats), _rotations(want.quats), atol=1e-4,
-                                       err_msg=f"{name} frame {k}")
+            np.testing.assert_allclose(
+                _rotations(got.quats), _rotations(want.quats), atol=1e-4, err_msg=f"{name} frame {k}"
+            )
             np.testing.assert_allclose(got.means, want.means, atol=1e-4, err_msg=f"{name} frame {k}")
     for t in TIMES:
         want = _converted(asset.motion.sample(t, asset.splats), "RDF", frame)

@@ -41,17 +41,26 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _bits_equal(a: MotionField, b: MotionField) -> bool:
-    return a.config == b.config and a.arrays.keys() == b.arrays.keys() and all(
-        a.arrays[k].dtype == b.arrays[k].dtype and a.arrays[k].tobytes() == b.arrays[k].tobytes() for k in a.arrays
+    return (
+        a.config == b.config
+        and a.arrays.keys() == b.arrays.keys()
+        and all(
+            a.arrays[k].dtype == b.arrays[k].dtype and a.arrays[k].tobytes() == b.arrays[k].tobytes() for k in a.arrays
+        )
     )
 
 
 small_configs = st.builds(
     lambda res, mult, f, hd, heads: MotionFieldConfig(
         grid=GridConfig(resolution=res, multires=mult, features=f),
-        mlp=MLPConfig(trunk_width=5, trunk_depth=1, head_width=4, head_depth=hd), heads=("dpos",) + heads),
-    st.tuples(*[st.integers(2, 6)] * 4), st.lists(st.integers(1, 2), min_size=1, max_size=2).map(tuple),
-    st.integers(1, 4), st.integers(1, 3), st.sampled_from([(), ("drot",), ("drot", "dscale", "dopacity")]),
+        mlp=MLPConfig(trunk_width=5, trunk_depth=1, head_width=4, head_depth=hd),
+        heads=("dpos",) + heads,
+    ),
+    st.tuples(*[st.integers(2, 6)] * 4),
+    st.lists(st.integers(1, 2), min_size=1, max_size=2).map(tuple),
+    st.integers(1, 4),
+    st.integers(1, 3),
+    st.sampled_from([(), ("drot",), ("drot", "dscale", "dopacity")]),
 )
 
 
@@ -163,22 +172,36 @@ def _case_bad_metadata_json(p: Path) -> None:
     _write_raw(p, dict(field.arrays), {METADATA_KEY: "{oops"})
 
 
-@pytest.mark.parametrize("corrupt,match", [
-    (_case_truncated, r"field.safetensors: value 5: too short for a safetensors header"),
-    (_case_header_too_long,
-     r"field.safetensors: property 'header length': value \d+: safetensors header length exceeds"),
-    (_case_body_truncated, r"field.safetensors: not a readable safetensors blob"),
-    (_case_sidecar_differs, r"field.json: config differs from the one in field.safetensors's metadata"),
-    (_case_sidecar_schema, r"field.json: property 'config': motion field config does not match .*grid/features: "
-                           r"value '32'"),
-    (_case_sidecar_not_json, r"field.json: property 'config': motion field config is not valid JSON"),
-    (_case_no_config, r"field.safetensors: safetensors metadata has no 'animus3d.motion_field.config'"),
-    (_case_wrong_shape, r"field.safetensors: property 'mlp.trunk.0.weight': value \[8, 5\]: shape must be \[8, 6\]"),
-    (_case_float16, r"field.safetensors: property 'level0.plane_xt': value 'float16': motion field arrays must be"),
-    (_case_nan, r"field.safetensors: property 'head.drot.1.bias': value inf: not finite at index \[2\]"),
-    (_case_bad_metadata_json, r"field.safetensors: property \"metadata 'animus3d.motion_field.config'\": "
-                              r"motion field config is not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "corrupt,match",
+    [
+        (_case_truncated, r"field.safetensors: value 5: too short for a safetensors header"),
+        (
+            _case_header_too_long,
+            r"field.safetensors: property 'header length': value \d+: safetensors header length exceeds",
+        ),
+        (_case_body_truncated, r"field.safetensors: not a readable safetensors blob"),
+        (_case_sidecar_differs, r"field.json: config differs from the one in field.safetensors's metadata"),
+        (
+            _case_sidecar_schema,
+            r"field.json: property 'config': motion field config does not match .*grid/features: "
+            r"value '32'",
+        ),
+        (_case_sidecar_not_json, r"field.json: property 'config': motion field config is not valid JSON"),
+        (_case_no_config, r"field.safetensors: safetensors metadata has no 'animus3d.motion_field.config'"),
+        (
+            _case_wrong_shape,
+            r"field.safetensors: property 'mlp.trunk.0.weight': value \[8, 5\]: shape must be \[8, 6\]",
+        ),
+        (_case_float16, r"field.safetensors: property 'level0.plane_xt': value 'float16': motion field arrays must be"),
+        (_case_nan, r"field.safetensors: property 'head.drot.1.bias': value inf: not finite at index \[2\]"),
+        (
+            _case_bad_metadata_json,
+            r"field.safetensors: property \"metadata 'animus3d.motion_field.config'\": "
+            r"motion field config is not valid JSON",
+        ),
+    ],
+)
 def test_malformed_field_files_are_refused_with_located_messages(tmp_path, corrupt, match):
     path = tmp_path / "field.safetensors"
     save_field(random_field(tiny_config(), seed=2), path)
@@ -209,15 +232,13 @@ def test_bake_command_rebakes_at_the_requested_rate(tmp_path, capsys):
     source = tmp_path / "in.glb"
     animus3d_io.save(_field_asset(), source)
     out = tmp_path / "out.glb"
-    assert bake_cmd.run(Namespace(input=source, output=out, fps=30.0, frames=None, format=None,
-                                  input_format=None)) == 0
+    assert bake_cmd.run(Namespace(input=source, output=out, fps=30.0, frames=None, format=None, input_format=None)) == 0
     assert "baked 61 frames" in capsys.readouterr().out
     back = animus3d_io.load(out)
     view = field_view(back.motion)
     assert view is not None and view.motion.baked.num_frames == 61 and back.metadata.fps == 30.0
     assert view.cache_problems(back.splats) == []
-    assert bake_cmd.run(Namespace(input=source, output=out, fps=None, frames=31, format=None,
-                                  input_format=None)) == 0
+    assert bake_cmd.run(Namespace(input=source, output=out, fps=None, frames=31, format=None, input_format=None)) == 0
     back = animus3d_io.load(out)
     assert field_view(back.motion).motion.baked.num_frames == 31 and back.metadata.fps == 15.0
 
@@ -227,8 +248,12 @@ def test_bake_command_refuses_an_asset_without_a_field(tmp_path, capsys):
 
     source = tmp_path / "in.ply"
     animus3d_io.save(_field_asset().replace(motion=None), source)
-    assert bake_cmd.run(Namespace(input=source, output=tmp_path / "o.ply", fps=30.0, frames=None,
-                                  format=None, input_format=None)) == 1
+    assert (
+        bake_cmd.run(
+            Namespace(input=source, output=tmp_path / "o.ply", fps=30.0, frames=None, format=None, input_format=None)
+        )
+        == 1
+    )
     assert "in.ply: holds no motion field (its motion is static)" in capsys.readouterr().err
     assert not (tmp_path / "o.ply").exists()
 

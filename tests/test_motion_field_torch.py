@@ -62,8 +62,9 @@ def test_apply_equals_numpy_baking():
     module = TorchMotionField.from_field(field)
     t = lambda a: torch.from_numpy(np.asarray(a))  # noqa: E731
     with torch.no_grad():
-        means_t, quats_t, scales_t, opac_t = module.apply(t(splats.means), t(splats.quats), t(splats.scales),
-                                                          t(splats.opacities), t(times))
+        means_t, quats_t, scales_t, opac_t = module.apply(
+            t(splats.means), t(splats.quats), t(splats.scales), t(splats.opacities), t(times)
+        )
     np.testing.assert_allclose(means_t.numpy(), splats.means[None] + baked.offsets, atol=1e-5)
     np.testing.assert_allclose(quats_t.numpy(), baked.quats, atol=1e-5)
     np.testing.assert_allclose(scales_t.numpy(), baked.scales, rtol=1e-5)
@@ -77,8 +78,9 @@ def test_new_module_is_the_identity_and_heads_default():
     t = lambda a: torch.from_numpy(np.asarray(a))  # noqa: E731
     with torch.no_grad():
         out = module(t(splats.means), torch.tensor([0.5, 1.5]))
-        means_t, quats_t, scales_t, opac_t = module.apply(t(splats.means), t(splats.quats), t(splats.scales),
-                                                          t(splats.opacities), torch.tensor([0.5, 1.5]))
+        means_t, quats_t, scales_t, opac_t = module.apply(
+            t(splats.means), t(splats.quats), t(splats.scales), t(splats.opacities), torch.tensor([0.5, 1.5])
+        )
     assert out.dmeans.shape == (2, 20, 3) and out.dquats.shape == (2, 20, 4)
     assert not out.dmeans.any() and not out.dquats.any() and out.dscales is None and out.dopacities is None
     np.testing.assert_array_equal(means_t.numpy(), np.broadcast_to(splats.means, (2, 20, 3)))
@@ -126,7 +128,9 @@ def test_trained_parameters_come_back_through_to_field():
 
 def test_gradients_are_correct_gradcheck_float64():
     cfg = MotionFieldConfig(
-        bounds_min=(-1.0, -1.0, -1.0), bounds_max=(1.0, 2.0, 1.0), time_range=(0.0, 2.0),
+        bounds_min=(-1.0, -1.0, -1.0),
+        bounds_max=(1.0, 2.0, 1.0),
+        time_range=(0.0, 2.0),
         grid=GridConfig(resolution=(3, 4, 3, 3), multires=(1, 2), features=2),
         mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=3, head_depth=2),
         heads=("dpos", "drot", "dscale", "dopacity"),

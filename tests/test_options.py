@@ -31,94 +31,211 @@ BOOL = "expected a boolean: true/false, yes/no, on/off or 1/0"
 VALID = {
     ("ply", "writer"): "valid PLY writer options: ascii (bool, default false), frame (RDF|asset, default RDF)",
     ("ply", "reader"): "valid PLY reader options: assume_frame (frame|none, default none)",
-    ("ply-sequence", "writer"): ("valid PLY sequence writer options: ascii (bool, default false), frame "
-                                 "(RDF|asset, default RDF)"),
-    ("ply-sequence", "reader"): ("valid PLY sequence reader options: assume_frame (frame|none, default none), "
-                                 "varying (error|canonical, default error)"),
-    ("usd", "writer"): ("valid USD writer options: half (bool, default false), fallback (bool, default true), "
-                        "up_axis (Y|Z|none, default none), projection_hint (perspective|tangential, default "
-                        "perspective), sorting_hint (zDepth|cameraDistance|rayHitDistance, default zDepth), "
-                        "fallback_purpose (default|proxy|guide|render, default default), root_name (str|none, "
-                        "default none)"),
-    ("usd", "reader"): ("valid USD reader options: prim_path (str|none, default none), bake_xform (bool, "
-                        "default false), isolate (bool, default false)"),
-    ("gltf", "writer"): ("valid glTF writer options: animation (morph|flipbook, default flipbook), rotation "
-                         "(float|short|byte, default float), scale (float|ushort|ubyte, default float), opacity "
-                         "(float|ushort|ubyte, default float), sh_degree (int|none, default none), buffer "
-                         "(external|embedded, default external), color_fallback (bool, default true), "
-                         "orientation (gltf|splat-transform, default gltf)"),
+    ("ply-sequence", "writer"): (
+        "valid PLY sequence writer options: ascii (bool, default false), frame (RDF|asset, default RDF)"
+    ),
+    ("ply-sequence", "reader"): (
+        "valid PLY sequence reader options: assume_frame (frame|none, default none), "
+        "varying (error|canonical, default error)"
+    ),
+    ("usd", "writer"): (
+        "valid USD writer options: half (bool, default false), fallback (bool, default true), "
+        "up_axis (Y|Z|none, default none), projection_hint (perspective|tangential, default "
+        "perspective), sorting_hint (zDepth|cameraDistance|rayHitDistance, default zDepth), "
+        "fallback_purpose (default|proxy|guide|render, default default), root_name (str|none, "
+        "default none)"
+    ),
+    ("usd", "reader"): (
+        "valid USD reader options: prim_path (str|none, default none), bake_xform (bool, "
+        "default false), isolate (bool, default false)"
+    ),
+    ("gltf", "writer"): (
+        "valid glTF writer options: animation (morph|flipbook, default flipbook), rotation "
+        "(float|short|byte, default float), scale (float|ushort|ubyte, default float), opacity "
+        "(float|ushort|ubyte, default float), sh_degree (int|none, default none), buffer "
+        "(external|embedded, default external), color_fallback (bool, default true), "
+        "orientation (gltf|splat-transform, default gltf)"
+    ),
     ("gltf", "reader"): "valid glTF reader options: source_frame (bool, default false)",
-    ("fourdgs", "writer"): ("valid 4dgs writer options: profile (fine|default|coarse, default fine), keyframe_every "
-                            "(int, default 8), delta_mode (chained|keyframe, default chained), on_loss (warn|error, "
-                            "default warn)"),
+    ("fourdgs", "writer"): (
+        "valid 4dgs writer options: profile (fine|default|coarse, default fine), keyframe_every "
+        "(int, default 8), delta_mode (chained|keyframe, default chained), on_loss (warn|error, "
+        "default warn)"
+    ),
 }
 FILES = {"ply": "o.ply", "ply-sequence": "o_frames", "usd": "o.usda", "gltf": "o.glb", "fourdgs": "o.4dgs"}
 NO_READ_ROWS = {"fourdgs"}
 """Formats whose reader rows live in their own test file (tests/test_fourdgs.py, skipped without fourdgs), so
 the ``files`` fixture writes none of them: their writer rows fail before the format's library is imported."""
-FRAME_CODE = ("coordinate frame 'XYZ': expected three letters from R L U D F B, one per axis (e.g. 'RDF' for "
-              "COLMAP, 'RUB' for glTF)")
+FRAME_CODE = (
+    "coordinate frame 'XYZ': expected three letters from R L U D F B, one per axis (e.g. 'RDF' for "
+    "COLMAP, 'RUB' for glTF)"
+)
 
 # (format, role, kind, options, message after "<path>: ", without the "; valid …" list)
 MALFORMED: list[tuple[str, str, str, dict[str, Any], str]] = [
-    ("ply", "writer", "unknown key", {"asci": "1"},
-     "unknown PLY writer option(s) ['asci'] (asci='1'; did you mean 'ascii'?)"),
+    (
+        "ply",
+        "writer",
+        "unknown key",
+        {"asci": "1"},
+        "unknown PLY writer option(s) ['asci'] (asci='1'; did you mean 'ascii'?)",
+    ),
     ("ply", "writer", "bad bool", {"ascii": "maybe"}, f"value 'maybe': PLY option ascii: {BOOL}"),
     ("ply", "writer", "wrong type", {"ascii": [1]}, f"value [1]: PLY option ascii: {BOOL} (got list)"),
     ("ply", "writer", "wrong type", {"ascii": 2}, f"value 2: PLY option ascii: {BOOL} (got int)"),
     ("ply", "writer", "bad enum", {"frame": "RUB"}, "value 'RUB': PLY option frame: must be one of ['RDF', 'asset']"),
-    ("ply", "reader", "unknown key", {"varying": "error"},
-     "unknown PLY reader option(s) ['varying'] (varying='error')"),
-    ("ply", "reader", "bad frame", {"assume_frame": "XYZ"},
-     f"value 'XYZ': PLY option assume_frame: expected a coordinate frame code such as RDF or RUB or none "
-     f"({FRAME_CODE})"),
-    ("ply", "reader", "wrong type", {"assume_frame": 3},
-     "value 3: PLY option assume_frame: expected a coordinate frame code such as RDF or RUB or none (got int)"),
-    ("ply-sequence", "writer", "unknown key", {"asci": "yes"},
-     "unknown PLY sequence writer option(s) ['asci'] (asci='yes'; did you mean 'ascii'?)"),
+    (
+        "ply",
+        "reader",
+        "unknown key",
+        {"varying": "error"},
+        "unknown PLY reader option(s) ['varying'] (varying='error')",
+    ),
+    (
+        "ply",
+        "reader",
+        "bad frame",
+        {"assume_frame": "XYZ"},
+        f"value 'XYZ': PLY option assume_frame: expected a coordinate frame code such as RDF or RUB or none "
+        f"({FRAME_CODE})",
+    ),
+    (
+        "ply",
+        "reader",
+        "wrong type",
+        {"assume_frame": 3},
+        "value 3: PLY option assume_frame: expected a coordinate frame code such as RDF or RUB or none (got int)",
+    ),
+    (
+        "ply-sequence",
+        "writer",
+        "unknown key",
+        {"asci": "yes"},
+        "unknown PLY sequence writer option(s) ['asci'] (asci='yes'; did you mean 'ascii'?)",
+    ),
     ("ply-sequence", "writer", "bad bool", {"ascii": "ja"}, f"value 'ja': PLY sequence option ascii: {BOOL}"),
-    ("ply-sequence", "writer", "wrong type", {"ascii": 0.5},
-     f"value 0.5: PLY sequence option ascii: {BOOL} (got float)"),
-    ("ply-sequence", "reader", "bad enum", {"varying": "keep"},
-     "value 'keep': PLY sequence option varying: must be one of ['error', 'canonical']"),
-    ("ply-sequence", "reader", "unknown key", {"varyng": "canonical"},
-     "unknown PLY sequence reader option(s) ['varyng'] (varyng='canonical'; did you mean 'varying'?)"),
-    ("usd", "writer", "unknown key", {"halfs": "true"},
-     "unknown USD writer option(s) ['halfs'] (halfs='true'; did you mean 'half'?)"),
+    (
+        "ply-sequence",
+        "writer",
+        "wrong type",
+        {"ascii": 0.5},
+        f"value 0.5: PLY sequence option ascii: {BOOL} (got float)",
+    ),
+    (
+        "ply-sequence",
+        "reader",
+        "bad enum",
+        {"varying": "keep"},
+        "value 'keep': PLY sequence option varying: must be one of ['error', 'canonical']",
+    ),
+    (
+        "ply-sequence",
+        "reader",
+        "unknown key",
+        {"varyng": "canonical"},
+        "unknown PLY sequence reader option(s) ['varyng'] (varyng='canonical'; did you mean 'varying'?)",
+    ),
+    (
+        "usd",
+        "writer",
+        "unknown key",
+        {"halfs": "true"},
+        "unknown USD writer option(s) ['halfs'] (halfs='true'; did you mean 'half'?)",
+    ),
     ("usd", "writer", "bad bool", {"half": "maybe"}, f"value 'maybe': USD option half: {BOOL}"),
     ("usd", "writer", "bad bool", {"fallback": "nope"}, f"value 'nope': USD option fallback: {BOOL}"),
-    ("usd", "writer", "bad enum", {"sorting_hint": "depth"},
-     "value 'depth': USD option sorting_hint: must be one of ['zDepth', 'cameraDistance', 'rayHitDistance']"),
+    (
+        "usd",
+        "writer",
+        "bad enum",
+        {"sorting_hint": "depth"},
+        "value 'depth': USD option sorting_hint: must be one of ['zDepth', 'cameraDistance', 'rayHitDistance']",
+    ),
     ("usd", "writer", "bad enum", {"up_axis": "X"}, "value 'X': USD option up_axis: must be one of ['Y', 'Z'] or none"),
-    ("usd", "writer", "wrong type", {"root_name": 5},
-     "value 5: USD option root_name: expected a string or none (got int)"),
+    (
+        "usd",
+        "writer",
+        "wrong type",
+        {"root_name": 5},
+        "value 5: USD option root_name: expected a string or none (got int)",
+    ),
     ("usd", "writer", "wrong type", {"half": None}, f"value None: USD option half: {BOOL} (got NoneType)"),
     ("usd", "reader", "bad bool", {"bake_xform": "maybe"}, f"value 'maybe': USD option bake_xform: {BOOL}"),
-    ("usd", "reader", "wrong type", {"prim_path": 3},
-     "value 3: USD option prim_path: expected a string or none (got int)"),
-    ("gltf", "writer", "unknown key", {"colour": "1"},
-     "unknown glTF writer option(s) ['colour'] (colour='1')"),
+    (
+        "usd",
+        "reader",
+        "wrong type",
+        {"prim_path": 3},
+        "value 3: USD option prim_path: expected a string or none (got int)",
+    ),
+    ("gltf", "writer", "unknown key", {"colour": "1"}, "unknown glTF writer option(s) ['colour'] (colour='1')"),
     ("gltf", "writer", "bad bool", {"color_fallback": "maybe"}, f"value 'maybe': glTF option color_fallback: {BOOL}"),
-    ("gltf", "writer", "bad int", {"sh_degree": "two"},
-     "value 'two': glTF option sh_degree: expected an integer or none"),
+    (
+        "gltf",
+        "writer",
+        "bad int",
+        {"sh_degree": "two"},
+        "value 'two': glTF option sh_degree: expected an integer or none",
+    ),
     ("gltf", "writer", "int out of range", {"sh_degree": "4"}, "value 4: glTF option sh_degree: must be 0, 1, 2 or 3"),
-    ("gltf", "writer", "bad enum", {"animation": "video"},
-     "value 'video': glTF option animation: must be one of ['morph', 'flipbook']"),
-    ("gltf", "writer", "wrong type", {"sh_degree": 1.5},
-     "value 1.5: glTF option sh_degree: expected an integer or none (got float)"),
-    ("gltf", "writer", "wrong type", {"rotation": 16},
-     "value 16: glTF option rotation: must be one of ['float', 'short', 'byte'] (got int)"),
-    ("gltf", "reader", "unknown key", {"source_frames": "yes"},
-     "unknown glTF reader option(s) ['source_frames'] (source_frames='yes'; did you mean 'source_frame'?)"),
+    (
+        "gltf",
+        "writer",
+        "bad enum",
+        {"animation": "video"},
+        "value 'video': glTF option animation: must be one of ['morph', 'flipbook']",
+    ),
+    (
+        "gltf",
+        "writer",
+        "wrong type",
+        {"sh_degree": 1.5},
+        "value 1.5: glTF option sh_degree: expected an integer or none (got float)",
+    ),
+    (
+        "gltf",
+        "writer",
+        "wrong type",
+        {"rotation": 16},
+        "value 16: glTF option rotation: must be one of ['float', 'short', 'byte'] (got int)",
+    ),
+    (
+        "gltf",
+        "reader",
+        "unknown key",
+        {"source_frames": "yes"},
+        "unknown glTF reader option(s) ['source_frames'] (source_frames='yes'; did you mean 'source_frame'?)",
+    ),
     ("gltf", "reader", "bad bool", {"source_frame": "maybe"}, f"value 'maybe': glTF option source_frame: {BOOL}"),
-    ("fourdgs", "writer", "unknown key", {"profil": "fine"},
-     "unknown 4dgs writer option(s) ['profil'] (profil='fine'; did you mean 'profile'?)"),
-    ("fourdgs", "writer", "bad enum", {"delta_mode": "both"},
-     "value 'both': 4dgs option delta_mode: must be one of ['chained', 'keyframe']"),
-    ("fourdgs", "writer", "bad int", {"keyframe_every": "eight"},
-     "value 'eight': 4dgs option keyframe_every: expected an integer"),
-    ("fourdgs", "writer", "wrong type", {"keyframe_every": 2.5},
-     "value 2.5: 4dgs option keyframe_every: expected an integer (got float)"),
+    (
+        "fourdgs",
+        "writer",
+        "unknown key",
+        {"profil": "fine"},
+        "unknown 4dgs writer option(s) ['profil'] (profil='fine'; did you mean 'profile'?)",
+    ),
+    (
+        "fourdgs",
+        "writer",
+        "bad enum",
+        {"delta_mode": "both"},
+        "value 'both': 4dgs option delta_mode: must be one of ['chained', 'keyframe']",
+    ),
+    (
+        "fourdgs",
+        "writer",
+        "bad int",
+        {"keyframe_every": "eight"},
+        "value 'eight': 4dgs option keyframe_every: expected an integer",
+    ),
+    (
+        "fourdgs",
+        "writer",
+        "wrong type",
+        {"keyframe_every": 2.5},
+        "value 2.5: 4dgs option keyframe_every: expected an integer (got float)",
+    ),
 ]
 IDS = [f"{fmt}-{role}-{kind}-{next(iter(opts))}" for fmt, role, kind, opts, _ in MALFORMED]
 
@@ -170,8 +287,9 @@ def test_malformed_options_python_api(fmt, role, kind, options, message, files, 
 CLI_ROWS = [row for row in MALFORMED if row[1] == "writer" and all(isinstance(v, str) for v in row[3].values())]
 
 
-@pytest.mark.parametrize(("fmt", "role", "kind", "options", "message"), CLI_ROWS,
-                         ids=[f"{r[0]}-{r[2]}-{next(iter(r[3]))}" for r in CLI_ROWS])
+@pytest.mark.parametrize(
+    ("fmt", "role", "kind", "options", "message"), CLI_ROWS, ids=[f"{r[0]}-{r[2]}-{next(iter(r[3]))}" for r in CLI_ROWS]
+)
 def test_malformed_options_cli(fmt, role, kind, options, message, files, tmp_path, capsys):
     out = tmp_path / FILES[fmt]
     argv = ["--quiet", "convert", str(files["ply"]), str(out)]
@@ -187,17 +305,30 @@ def test_malformed_options_cli(fmt, role, kind, options, message, files, tmp_pat
 def test_misspelt_option_from_a_shell_is_one_line_without_traceback(files, tmp_path):
     """The issue's `--option asci=1`: a raw TypeError traceback before."""
     out = tmp_path / "o.ply"
-    res = subprocess.run([sys.executable, "-m", "animus3d_io", "--quiet", "convert", str(files["ply"]), str(out),
-                          "--option", "asci=1"], capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "animus3d_io", "--quiet", "convert", str(files["ply"]), str(out), "--option", "asci=1"],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 1
     assert "Traceback" not in res.stderr and res.stderr.count("\n") == 1, res.stderr
-    assert res.stderr == (f"animus3d convert: error: {out}: unknown PLY writer option(s) ['asci'] (asci='1'; did you "
-                          f"mean 'ascii'?); {VALID['ply', 'writer']}\n")
+    assert res.stderr == (
+        f"animus3d convert: error: {out}: unknown PLY writer option(s) ['asci'] (asci='1'; did you "
+        f"mean 'ascii'?); {VALID['ply', 'writer']}\n"
+    )
 
 
 # --------------------------------------------------------------------------- strings mean what they say
-@pytest.mark.parametrize(("text", "encoding"), [("false", "binary_little_endian"), ("no", "binary_little_endian"),
-                                                ("0", "binary_little_endian"), ("true", "ascii"), ("YES", "ascii")])
+@pytest.mark.parametrize(
+    ("text", "encoding"),
+    [
+        ("false", "binary_little_endian"),
+        ("no", "binary_little_endian"),
+        ("0", "binary_little_endian"),
+        ("true", "ascii"),
+        ("YES", "ascii"),
+    ],
+)
 def test_convert_ascii_option_string_is_parsed(text, encoding, tmp_path):
     """`--option ascii=false` wrote ASCII before: the string "false" was truthy."""
     from animus3d_io.samples import sample_path
@@ -225,8 +356,23 @@ def test_usd_half_and_fallback_strings_are_parsed(tmp_path, capsys):
     src = tmp_path / "in.ply"
     animus3d_io.save(random_asset(seed=3, n=5), src)
     out = tmp_path / "o.usda"
-    assert main(["--quiet", "convert", str(src), str(out), "--option", "half=false", "--option", "fallback=false",
-                 "--option", "up_axis=z"]) == 0
+    assert (
+        main(
+            [
+                "--quiet",
+                "convert",
+                str(src),
+                str(out),
+                "--option",
+                "half=false",
+                "--option",
+                "fallback=false",
+                "--option",
+                "up_axis=z",
+            ]
+        )
+        == 0
+    )
     stage = Usd.Stage.Open(str(out))
     assert UsdGeom.GetStageUpAxis(stage) == "Z"
     prims = list(stage.Traverse())
@@ -258,8 +404,7 @@ def test_reader_options_from_strings(files):
     assert animus3d_io.load(files["gltf"], to_frame="source").metadata.frame.code == _asset().metadata.frame.code
     assert animus3d_io.load(files["gltf"], source_frame="yes").metadata.frame.code == _asset().metadata.frame.code
     assert animus3d_io.load(files["gltf"], to_frame=CoordinateFrame("RFU")).metadata.frame.code == "RFU"
-    assert animus3d_io.load(files["ply-sequence"], varying="CANONICAL",
-                            assume_frame="RUB").metadata.frame.code == "RUB"
+    assert animus3d_io.load(files["ply-sequence"], varying="CANONICAL", assume_frame="RUB").metadata.frame.code == "RUB"
     assert animus3d_io.load(files["usd"], bake_xform="no", prim_path="None").count == 6  # "none" is None
 
 
@@ -282,8 +427,10 @@ def test_convert_dash_o_mistakes_are_explained(tmp_path, capsys):
     animus3d_io.save(_asset(0), src)
     assert main(["--quiet", "convert", str(src), "-o", "animation=flipbook"]) == 2
     err = capsys.readouterr().err
-    assert err == ("animus3d convert: error: -o 'animation=flipbook': -o is the output path (-o/--output), as in "
-                   "the other commands; pass a writer option with --option animation=flipbook\n")
+    assert err == (
+        "animus3d convert: error: -o 'animation=flipbook': -o is the output path (-o/--output), as in "
+        "the other commands; pass a writer option with --option animation=flipbook\n"
+    )
     assert not (Path.cwd() / "animation=flipbook").exists()
     assert main(["--quiet", "convert", str(src), str(tmp_path / "x.ply"), "-o", str(tmp_path / "y.ply")]) == 2
     assert "two outputs given" in capsys.readouterr().err
@@ -316,10 +463,12 @@ def test_formats_lists_every_option_with_type_default_and_description(capsys):
 
 
 def test_formats_lists_usd_options_without_usd_installed():
-    code = ("import sys; sys.modules['pxr'] = None\n"
-            "from animus3d_io.cli.main import main\n"
-            "main(['formats'])\n"
-            "assert 'animus3d_io.formats.usd' not in sys.modules\n")
+    code = (
+        "import sys; sys.modules['pxr'] = None\n"
+        "from animus3d_io.cli.main import main\n"
+        "main(['formats'])\n"
+        "assert 'animus3d_io.formats.usd' not in sys.modules\n"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert "missing pxr" in res.stdout and "half (bool, default false)" in res.stdout
@@ -346,7 +495,8 @@ def test_direct_construction_goes_through_the_same_parser():
     assert GltfWriteOptions(color_fallback="false", sh_degree="2").as_kwargs()["color_fallback"] is False
     assert GltfWriteOptions(sh_degree="2").sh_degree == 2
     assert UsdWriteOptions(up_axis="z", sorting_hint="CAMERADISTANCE") == UsdWriteOptions(
-        up_axis="Z", sorting_hint="cameraDistance")
+        up_axis="Z", sorting_hint="cameraDistance"
+    )
     with pytest.raises(OptionError, match=r"^value 'video': glTF option animation: must be one of"):
         GltfWriteOptions(animation="video")
 
@@ -379,42 +529,53 @@ class _Toy(FormatOptions):
     label: str | None = None
 
 
-@pytest.mark.parametrize(("given", "expected"), [
-    ({"flag": "On", "count": "-3", "gain": "1e-3"}, {"flag": True, "count": -3, "gain": 0.001}),
-    ({"flag": np.bool_(True), "count": np.int64(7), "gain": 2}, {"flag": True, "count": 7, "gain": 2.0}),
-    ({"mode": "EXACT", "levels": "4, 5,6", "pair": "0.1,0.5"},
-     {"mode": "exact", "levels": (4, 5, 6), "pair": (0.1, 0.5)}),
-    ({"levels": [3], "pair": (1, 2)}, {"levels": (3,), "pair": (1.0, 2.0)}),
-    ({"levels": "", "frame": "rdf", "label": "a label"},
-     {"levels": (), "frame": CoordinateFrame("RDF"), "label": "a label"}),
-    ({"label": "NONE"}, {"label": None}),
-    ({"frame": "None", "label": None}, {"frame": None, "label": None}),
-])
+@pytest.mark.parametrize(
+    ("given", "expected"),
+    [
+        ({"flag": "On", "count": "-3", "gain": "1e-3"}, {"flag": True, "count": -3, "gain": 0.001}),
+        ({"flag": np.bool_(True), "count": np.int64(7), "gain": 2}, {"flag": True, "count": 7, "gain": 2.0}),
+        (
+            {"mode": "EXACT", "levels": "4, 5,6", "pair": "0.1,0.5"},
+            {"mode": "exact", "levels": (4, 5, 6), "pair": (0.1, 0.5)},
+        ),
+        ({"levels": [3], "pair": (1, 2)}, {"levels": (3,), "pair": (1.0, 2.0)}),
+        (
+            {"levels": "", "frame": "rdf", "label": "a label"},
+            {"levels": (), "frame": CoordinateFrame("RDF"), "label": "a label"},
+        ),
+        ({"label": "NONE"}, {"label": None}),
+        ({"frame": "None", "label": None}, {"frame": None, "label": None}),
+    ],
+)
 def test_parser_reads_every_supported_type(given, expected):
     got = _Toy.parse(given)
     for key, value in expected.items():
         assert getattr(got, key) == value and type(getattr(got, key)) is type(value), key
 
 
-@pytest.mark.parametrize(("given", "message"), [
-    ({"count": "2.5"}, "value '2.5': Toy option count: expected an integer"),
-    ({"count": True}, "value True: Toy option count: expected an integer (got bool)"),
-    ({"gain": "fast"}, "value 'fast': Toy option gain: expected a number"),
-    ({"gain": False}, "value False: Toy option gain: expected a number (got bool)"),
-    ({"mode": "quick"}, "value 'quick': Toy option mode: must be one of ['fast', 'exact']"),
-    ({"levels": "1,x"}, "value '1,x': Toy option levels: item 1 ('x'): expected an integer"),
-    ({"levels": 3}, "value 3: Toy option levels: expected a comma-separated list, each item an integer (got int)"),
-    ({"pair": "1,2,3"}, "value '1,2,3': Toy option pair: expected 2 comma-separated values, got 3"),
-    ({"label": 4}, "value 4: Toy option label: expected a string or none (got int)"),
-])
+@pytest.mark.parametrize(
+    ("given", "message"),
+    [
+        ({"count": "2.5"}, "value '2.5': Toy option count: expected an integer"),
+        ({"count": True}, "value True: Toy option count: expected an integer (got bool)"),
+        ({"gain": "fast"}, "value 'fast': Toy option gain: expected a number"),
+        ({"gain": False}, "value False: Toy option gain: expected a number (got bool)"),
+        ({"mode": "quick"}, "value 'quick': Toy option mode: must be one of ['fast', 'exact']"),
+        ({"levels": "1,x"}, "value '1,x': Toy option levels: item 1 ('x'): expected an integer"),
+        ({"levels": 3}, "value 3: Toy option levels: expected a comma-separated list, each item an integer (got int)"),
+        ({"pair": "1,2,3"}, "value '1,2,3': Toy option pair: expected 2 comma-separated values, got 3"),
+        ({"label": 4}, "value 4: Toy option label: expected a string or none (got int)"),
+    ],
+)
 def test_parser_refuses_with_the_reason(given, message):
     with pytest.raises(OptionError) as caught:
         _Toy.parse(given)
-    assert str(caught.value).startswith(message + "; valid Toy writer options: flag (bool, default false), count "
-                                        "(int, default 1), gain (float, default 0.5), mode (fast|exact, default fast), "
-                                        "levels (int,…, default 1,2), pair (float,float, default 0.0,1.0), "
-                                        "frame (frame|none, default none), label (str|none, default none)"), str(
-        caught.value)
+    assert str(caught.value).startswith(
+        message + "; valid Toy writer options: flag (bool, default false), count "
+        "(int, default 1), gain (float, default 0.5), mode (fast|exact, default fast), "
+        "levels (int,…, default 1,2), pair (float,float, default 0.0,1.0), "
+        "frame (frame|none, default none), label (str|none, default none)"
+    ), str(caught.value)
 
 
 def test_key_value_parsing():
@@ -443,5 +604,7 @@ def test_an_entry_without_option_classes_passes_options_through():
 def test_parse_options_returns_only_the_keys_given_typed():
     entry = by_name("gltf")
     assert entry.parse_options("write", {"sh_degree": "2", "color_fallback": "no"}) == {
-        "sh_degree": 2, "color_fallback": False}
+        "sh_degree": 2,
+        "color_fallback": False,
+    }
     assert entry.parse_options("write", {}) == {}

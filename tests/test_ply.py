@@ -32,8 +32,26 @@ SPLAT_TRANSFORM = ROOT / "tools/node/node_modules/@playcanvas/splat-transform/bi
 
 def inria_names(degree: int) -> list[str]:
     rest = [f"f_rest_{j}" for j in range(3 * ((degree + 1) ** 2 - 1))]
-    return ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", *rest, "opacity",
-            "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    return [
+        "x",
+        "y",
+        "z",
+        "nx",
+        "ny",
+        "nz",
+        "f_dc_0",
+        "f_dc_1",
+        "f_dc_2",
+        *rest,
+        "opacity",
+        "scale_0",
+        "scale_1",
+        "scale_2",
+        "rot_0",
+        "rot_1",
+        "rot_2",
+        "rot_3",
+    ]
 
 
 def assert_round_trip(got: Splats, want: Splats) -> None:
@@ -95,8 +113,9 @@ def test_mipsplatting_donut_loads_validates_and_round_trips(donut_ply: Path, tmp
     assert validate(asset) == [] and ply.validate_file(donut_ply) == []
     raw = PlyData.read(str(donut_ply))["vertex"].data
     np.testing.assert_array_equal(asset.splats.means[:, 1], raw["y"])
-    np.testing.assert_allclose(asset.splats.opacities, 1 / (1 + np.exp(-raw["opacity"].astype(np.float64))),
-                               rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(
+        asset.splats.opacities, 1 / (1 + np.exp(-raw["opacity"].astype(np.float64))), rtol=1e-6, atol=1e-7
+    )
     out = tmp_path / "donut.ply"
     assert animus3d_io.save(asset, out) == [out]
     assert_raw_layout(out, asset.splats)
@@ -142,8 +161,9 @@ def test_sh_layout_is_channel_major_for_every_degree(degree: int, tmp_path: Path
 
 
 def test_endpoints_alpha_0_1_and_sigma_0(tmp_path: Path) -> None:
-    s = Splats.empty(3).replace(opacities=np.array([0.0, 1.0, 0.5], np.float32),
-                                scales=np.array([[0, 1, 1], [1, 0, 1], [1, 1, 0]], np.float32))
+    s = Splats.empty(3).replace(
+        opacities=np.array([0.0, 1.0, 0.5], np.float32), scales=np.array([[0, 1, 1], [1, 0, 1], [1, 1, 0]], np.float32)
+    )
     path = tmp_path / "e.ply"
     ply.write_splats(s, path)
     raw = PlyData.read(str(path))["vertex"].data
@@ -231,13 +251,23 @@ def test_plyfile_written_variants_read_like_little_endian(encoding: str, tmp_pat
 
 
 def test_extra_dtypes_are_mapped_or_refused(tmp_path: Path, rng) -> None:
-    s = random_splats(rng, 4, 0).replace(extras={
-        "flag": np.array([True, False, True, True]), "half": np.ones(4, np.float16),
-        "id": np.arange(4, dtype=np.int64), "vec": np.ones((4, 2), np.float32)})
+    s = random_splats(rng, 4, 0).replace(
+        extras={
+            "flag": np.array([True, False, True, True]),
+            "half": np.ones(4, np.float16),
+            "id": np.arange(4, dtype=np.int64),
+            "vec": np.ones((4, 2), np.float32),
+        }
+    )
     ply.write_splats(s, tmp_path / "x.ply")
     got, _ = ply.read_splats(tmp_path / "x.ply")
     assert {k: v.dtype.str[1:] for k, v in got.extras.items()} == {
-        "flag": "u1", "half": "f4", "id": "i4", "vec_0": "f4", "vec_1": "f4"}
+        "flag": "u1",
+        "half": "f4",
+        "id": "i4",
+        "vec_0": "f4",
+        "vec_1": "f4",
+    }
     big = s.replace(extras={"id": np.array([0, 1, 2**40, 3], np.int64)})
     with pytest.raises(FormatError, match=r"row 2: property \"extras\['id'\]\": value 1099511627776: does not fit"):
         ply.write_splats(big, tmp_path / "y.ply")
@@ -248,16 +278,21 @@ def test_extra_dtypes_are_mapped_or_refused(tmp_path: Path, rng) -> None:
 
 # -------------------------------------------------------------------------- metadata
 def test_frame_and_colour_space_comments(tmp_path: Path, rng) -> None:
-    asset = SplatAsset(random_splats(rng, 3, 0),
-                       metadata=Metadata(name='walk "1"\nb', frame="RUB", color_space="lin_rec709_display",
-                                         meters_per_unit=0.01))
+    asset = SplatAsset(
+        random_splats(rng, 3, 0),
+        metadata=Metadata(name='walk "1"\nb', frame="RUB", color_space="lin_rec709_display", meters_per_unit=0.01),
+    )
     path = tmp_path / "c.ply"
     animus3d_io.save(asset, path, frame="asset")
     comments = PlyData.read(str(path)).comments
     assert "animus3d frame RUB" in comments and "animus3d color_space lin_rec709_display" in comments
     got = animus3d_io.load(path)
     assert (got.metadata.frame.code, got.metadata.color_space, got.metadata.meters_per_unit, got.metadata.name) == (
-        "RUB", "lin_rec709_display", 0.01, 'walk "1"\nb')
+        "RUB",
+        "lin_rec709_display",
+        0.01,
+        'walk "1"\nb',
+    )
     assert animus3d_io.load(path, assume_frame="RFU").metadata.frame.code == "RFU"  # the caller knows better
     foreign = tmp_path / "foreign.ply"
     _plyfile_write(foreign, _raw_columns(asset.splats))
@@ -314,15 +349,17 @@ def test_splat_transform_reads_our_ply(tmp_path: Path, rng) -> None:
     ply.write_splats(s, ours)
     csv_path, ply_path = tmp_path / "st.csv", tmp_path / "st.ply"
     for out in (csv_path, ply_path):
-        subprocess.run(["node", str(SPLAT_TRANSFORM), "-q", "-w", str(ours), str(out)], check=True, timeout=60,
-                       capture_output=True)
+        subprocess.run(
+            ["node", str(SPLAT_TRANSFORM), "-q", "-w", str(ours), str(out)], check=True, timeout=60, capture_output=True
+        )
     with open(csv_path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     raw = PlyData.read(str(ours))["vertex"].data
     assert len(rows) == s.count
     for name in raw.dtype.names:
-        np.testing.assert_array_equal(np.array([float(r[name]) for r in rows], np.float32),
-                                      raw[name].astype(np.float32), err_msg=name)
+        np.testing.assert_array_equal(
+            np.array([float(r[name]) for r in rows], np.float32), raw[name].astype(np.float32), err_msg=name
+        )
     theirs, _ = ply.read_splats(ply_path)  # their writer reorders properties: ours reads it back
     assert theirs.allclose(ply.read_splats(ours)[0].replace(extras=theirs.extras), rtol=0, atol=0)
     assert np.array_equal(theirs.extras["red"], s.extras["red"])

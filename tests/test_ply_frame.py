@@ -84,8 +84,9 @@ def test_normals_turn_with_the_frame(tmp_path: Path, rng) -> None:
     animus3d_io.save(asset, path)
     v = PlyData.read(str(path))["vertex"].data
     m = asset.metadata.frame.matrix_to("RDF")
-    np.testing.assert_array_equal(np.stack([v["nx"], v["ny"], v["nz"]], axis=1),
-                                  (normals.astype(np.float64) @ m.T).astype(np.float32))
+    np.testing.assert_array_equal(
+        np.stack([v["nx"], v["ny"], v["nz"]], axis=1), (normals.astype(np.float64) @ m.T).astype(np.float32)
+    )
 
 
 def test_convert_usd_to_ply_writes_rdf(tmp_path: Path) -> None:
@@ -118,8 +119,9 @@ def test_sequence_frames_are_written_in_rdf(tmp_path: Path) -> None:
         assert "animus3d frame RDF" in PlyData.read(str(folder / entry["file"])).comments
     back = convert_frame(animus3d_io.load(folder), "RUB")
     for k in range(3):
-        np.testing.assert_allclose(back.motion.frame(k, back.splats).means,
-                                   asset.motion.frame(k, asset.splats).means, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(
+            back.motion.frame(k, back.splats).means, asset.motion.frame(k, asset.splats).means, rtol=0, atol=1e-6
+        )
 
 
 def test_sequence_frame_asset_keeps_the_assets_frame(tmp_path: Path) -> None:

@@ -33,8 +33,13 @@ def columns(n: int = 10, names: list[str] = CORE, dtypes: dict[str, str] | None 
     return out
 
 
-def ply_bytes(cols: dict[str, np.ndarray], fmt: str = "binary_little_endian", count: int | None = None,
-              extra_header: str = "", newline: str = "\n") -> bytes:
+def ply_bytes(
+    cols: dict[str, np.ndarray],
+    fmt: str = "binary_little_endian",
+    count: int | None = None,
+    extra_header: str = "",
+    newline: str = "\n",
+) -> bytes:
     """A PLY written by hand (not by any library), so the header can say anything."""
     n = len(next(iter(cols.values())))
     order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt, "<")
@@ -55,6 +60,7 @@ def with_value(name: str, row: int, value: float, **kw) -> Callable[[], bytes]:
         cols = columns(**kw)
         cols[name][row] = value
         return ply_bytes(cols)
+
     return build
 
 
@@ -73,8 +79,11 @@ def _rest(count: int) -> list[str]:
     return CORE + [f"f_rest_{j}" for j in range(count)]
 
 
-CHUNK_PROPS = [f"{m}_{a}" for m in ("min", "max") for a in "xyz"] + \
-    [f"{m}_scale_{a}" for m in ("min", "max") for a in "xyz"] + [f"{m}_{c}" for m in ("min", "max") for c in "rgb"]
+CHUNK_PROPS = (
+    [f"{m}_{a}" for m in ("min", "max") for a in "xyz"]
+    + [f"{m}_scale_{a}" for m in ("min", "max") for a in "xyz"]
+    + [f"{m}_{c}" for m in ("min", "max") for c in "rgb"]
+)
 
 
 def playcanvas_compressed(n: int = 3, sh: int = 9) -> bytes:
@@ -93,70 +102,153 @@ def playcanvas_compressed(n: int = 3, sh: int = 9) -> bytes:
 
 PLY_CASES = [
     # id, file bytes, expected message (re.search); every row/value here is asserted
-    ("truncated body", truncated(30),
-     r"t\.ply: element 'vertex': row 9: property 'opacity': truncated: .*declares 10 rows of 56 bytes"),
-    ("count exceeds rows", lambda: ply_bytes(columns(), count=11),
-     r"t\.ply: element 'vertex': row 10: property 'x': truncated: .*declares 11 rows"),
-    ("count 10**12", lambda: ply_bytes(columns(), count=10**12),
-     r"t\.ply: element 'vertex': row 10: property 'x': truncated: .*declares 1000000000000 rows of 56 bytes"),
+    (
+        "truncated body",
+        truncated(30),
+        r"t\.ply: element 'vertex': row 9: property 'opacity': truncated: .*declares 10 rows of 56 bytes",
+    ),
+    (
+        "count exceeds rows",
+        lambda: ply_bytes(columns(), count=11),
+        r"t\.ply: element 'vertex': row 10: property 'x': truncated: .*declares 11 rows",
+    ),
+    (
+        "count 10**12",
+        lambda: ply_bytes(columns(), count=10**12),
+        r"t\.ply: element 'vertex': row 10: property 'x': truncated: .*declares 1000000000000 rows of 56 bytes",
+    ),
     ("NaN", with_value("y", 3, np.nan), r"t\.ply: element 'vertex': row 3: property 'y': value nan: not finite"),
-    ("Inf", with_value("scale_1", 2, np.inf),
-     r"t\.ply: element 'vertex': row 2: property 'scale_1': value inf: not finite"),
-    ("-Inf in f_rest", with_value("f_rest_7", 5, -np.inf, names=_rest(9)),
-     r"t\.ply: element 'vertex': row 5: property 'f_rest_7': value -inf: not finite"),
-    ("sigma overflows", with_value("scale_0", 6, 100.0),
-     r"t\.ply: element 'vertex': row 6: property 'scale_0': value 100\.0: σ = exp\(raw\) overflows float32"),
-    ("non-float x", lambda: ply_bytes(columns(dtypes={"x": "u1"})),
-     r"t\.ply: element 'vertex': property 'x': value 'uchar': type 'uchar': a core 3DGS property must be float"),
-    ("int opacity", lambda: ply_bytes(columns(dtypes={"opacity": "i4"})),
-     r"t\.ply: element 'vertex': property 'opacity': value 'int': type 'int'"),
-    ("missing required", lambda: ply_bytes(columns(names=[c for c in CORE if c not in ("opacity", "rot_3")])),
-     r"t\.ply: element 'vertex': missing required properties: opacity, rot_3"),
+    (
+        "Inf",
+        with_value("scale_1", 2, np.inf),
+        r"t\.ply: element 'vertex': row 2: property 'scale_1': value inf: not finite",
+    ),
+    (
+        "-Inf in f_rest",
+        with_value("f_rest_7", 5, -np.inf, names=_rest(9)),
+        r"t\.ply: element 'vertex': row 5: property 'f_rest_7': value -inf: not finite",
+    ),
+    (
+        "sigma overflows",
+        with_value("scale_0", 6, 100.0),
+        r"t\.ply: element 'vertex': row 6: property 'scale_0': value 100\.0: σ = exp\(raw\) overflows float32",
+    ),
+    (
+        "non-float x",
+        lambda: ply_bytes(columns(dtypes={"x": "u1"})),
+        r"t\.ply: element 'vertex': property 'x': value 'uchar': type 'uchar': a core 3DGS property must be float",
+    ),
+    (
+        "int opacity",
+        lambda: ply_bytes(columns(dtypes={"opacity": "i4"})),
+        r"t\.ply: element 'vertex': property 'opacity': value 'int': type 'int'",
+    ),
+    (
+        "missing required",
+        lambda: ply_bytes(columns(names=[c for c in CORE if c not in ("opacity", "rot_3")])),
+        r"t\.ply: element 'vertex': missing required properties: opacity, rot_3",
+    ),
     ("empty file", lambda: b"", r"t\.ply: the file is empty \(0 bytes\)"),
-    ("impossible f_rest count", lambda: ply_bytes(columns(names=_rest(12))),
-     r"t\.ply: element 'vertex': property 'f_rest_\*': value 12: 12 f_rest properties: the count must be "
-     r"3·\(\(d\+1\)²−1\)"),
-    ("f_rest numbering gap", lambda: ply_bytes(columns(names=_rest(8) + ["f_rest_10"])),
-     r"t\.ply: element 'vertex': property 'f_rest_8': value 9: f_rest properties are not numbered 0\.\.8"),
-    ("zero quaternion", zero_quat,
-     r"t\.ply: element 'vertex': row 4: property 'rot_0\.\.rot_3': value \[0\.0, 0\.0, 0\.0, 0\.0\]: zero quaternion"),
-    ("not a PLY", lambda: b"solid cube\nfacet normal 0 0 1\n",
-     r"t\.ply: not a PLY file: its first line is not 'ply' \(the PLY magic\)$"),  # its bytes are never echoed
-    ("header never ends", lambda: b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n",
-     r"t\.ply: the header never ends"),
-    ("unknown type", lambda: ply_bytes(columns()).replace(b"property float z", b"property half z"),
-     r"t\.ply: value 'property half z': header line 6: unknown PLY type 'half'"),
-    ("bad count", lambda: ply_bytes(columns()).replace(b"element vertex 10", b"element vertex -1"),
-     r"t\.ply: value 'element vertex -1': header line 3: expected 'element <name> <count>'"),
-    ("list property", lambda: ply_bytes(columns(), extra_header="property list uchar int idx"),
-     r"t\.ply: element 'vertex': property 'idx': value 'list uchar int': list properties cannot describe a splat"),
-    ("no vertex element", lambda: ply_bytes(columns()).replace(b"element vertex", b"element point"),
-     r"t\.ply: no element 'vertex' \(elements: 'point'\)"),
-    ("ASCII truncated", lambda: ply_bytes(columns(n=30), fmt="ascii", count=40),
-     r"t\.ply: element 'vertex': row 30: early end-of-file"),
-    ("ASCII count 10**12", lambda: ply_bytes(columns(), fmt="ascii", count=10**12),
-     r"t\.ply: element 'vertex': value 1000000000000: the header declares 1000000000000 rows but the \d+ bytes"),
-    ("ASCII bad token", lambda: bad_ascii_token(),
-     r"t\.ply: element 'vertex': row 0: property 'x': malformed input"),
-    ("ASCII NaN", lambda: ply_bytes(with_cols_ascii_nan(), fmt="ascii"),
-     r"t\.ply: element 'vertex': row 1: property 'z': value nan: not finite"),
+    (
+        "impossible f_rest count",
+        lambda: ply_bytes(columns(names=_rest(12))),
+        r"t\.ply: element 'vertex': property 'f_rest_\*': value 12: 12 f_rest properties: the count must be "
+        r"3·\(\(d\+1\)²−1\)",
+    ),
+    (
+        "f_rest numbering gap",
+        lambda: ply_bytes(columns(names=_rest(8) + ["f_rest_10"])),
+        r"t\.ply: element 'vertex': property 'f_rest_8': value 9: f_rest properties are not numbered 0\.\.8",
+    ),
+    (
+        "zero quaternion",
+        zero_quat,
+        r"t\.ply: element 'vertex': row 4: property 'rot_0\.\.rot_3': value \[0\.0, 0\.0, 0\.0, 0\.0\]: zero quaternion",  # noqa: E501
+    ),
+    (
+        "not a PLY",
+        lambda: b"solid cube\nfacet normal 0 0 1\n",
+        r"t\.ply: not a PLY file: its first line is not 'ply' \(the PLY magic\)$",
+    ),  # its bytes are never echoed
+    (
+        "header never ends",
+        lambda: b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n",
+        r"t\.ply: the header never ends",
+    ),
+    (
+        "unknown type",
+        lambda: ply_bytes(columns()).replace(b"property float z", b"property half z"),
+        r"t\.ply: value 'property half z': header line 6: unknown PLY type 'half'",
+    ),
+    (
+        "bad count",
+        lambda: ply_bytes(columns()).replace(b"element vertex 10", b"element vertex -1"),
+        r"t\.ply: value 'element vertex -1': header line 3: expected 'element <name> <count>'",
+    ),
+    (
+        "list property",
+        lambda: ply_bytes(columns(), extra_header="property list uchar int idx"),
+        r"t\.ply: element 'vertex': property 'idx': value 'list uchar int': list properties cannot describe a splat",
+    ),
+    (
+        "no vertex element",
+        lambda: ply_bytes(columns()).replace(b"element vertex", b"element point"),
+        r"t\.ply: no element 'vertex' \(elements: 'point'\)",
+    ),
+    (
+        "ASCII truncated",
+        lambda: ply_bytes(columns(n=30), fmt="ascii", count=40),
+        r"t\.ply: element 'vertex': row 30: early end-of-file",
+    ),
+    (
+        "ASCII count 10**12",
+        lambda: ply_bytes(columns(), fmt="ascii", count=10**12),
+        r"t\.ply: element 'vertex': value 1000000000000: the header declares 1000000000000 rows but the \d+ bytes",
+    ),
+    ("ASCII bad token", lambda: bad_ascii_token(), r"t\.ply: element 'vertex': row 0: property 'x': malformed input"),
+    (
+        "ASCII NaN",
+        lambda: ply_bytes(with_cols_ascii_nan(), fmt="ascii"),
+        r"t\.ply: element 'vertex': row 1: property 'z': value nan: not finite",
+    ),
     # issue 10: ±inf opacity logits are read (with a warning, tests/test_ply_other_tools.py); nothing else is
-    ("NaN opacity", with_value("opacity", 3, np.nan),
-     r"t\.ply: element 'vertex': row 3: property 'opacity': value nan: not finite"),
-    ("Inf position", with_value("x", 4, -np.inf),
-     r"t\.ply: element 'vertex': row 4: property 'x': value -inf: not finite"),
-    ("Inf rotation", with_value("rot_2", 1, np.inf),
-     r"t\.ply: element 'vertex': row 1: property 'rot_2': value inf: not finite"),
-    ("Inf scale beside an Inf opacity", lambda: inf_opacity_and(("scale_2", 7, -np.inf)),
-     r"t\.ply: element 'vertex': row 7: property 'scale_2': value -inf: not finite"),
-    ("NaN opacity beside an Inf opacity", lambda: inf_opacity_and(("opacity", 8, np.nan)),
-     r"t\.ply: element 'vertex': row 8: property 'opacity': value nan: not finite"),
-    ("PlayCanvas compressed PLY", playcanvas_compressed,
-     r"^\S*t\.ply: PlayCanvas compressed PLY: not supported yet \(element 'vertex' × 3 with packed_position, "
-     r"packed_rotation, packed_scale, packed_color; element 'chunk' × 1; element 'sh' × 3\); convert it to a 3DGS "
-     r"PLY first with `splat-transform t\.ply t\.3dgs\.ply`$"),
-    ("PlayCanvas compressed PLY without SH", lambda: playcanvas_compressed(n=300, sh=0),
-     r"t\.ply: PlayCanvas compressed PLY: not supported yet \(element 'vertex' × 300 with packed_position"),
+    (
+        "NaN opacity",
+        with_value("opacity", 3, np.nan),
+        r"t\.ply: element 'vertex': row 3: property 'opacity': value nan: not finite",
+    ),
+    (
+        "Inf position",
+        with_value("x", 4, -np.inf),
+        r"t\.ply: element 'vertex': row 4: property 'x': value -inf: not finite",
+    ),
+    (
+        "Inf rotation",
+        with_value("rot_2", 1, np.inf),
+        r"t\.ply: element 'vertex': row 1: property 'rot_2': value inf: not finite",
+    ),
+    (
+        "Inf scale beside an Inf opacity",
+        lambda: inf_opacity_and(("scale_2", 7, -np.inf)),
+        r"t\.ply: element 'vertex': row 7: property 'scale_2': value -inf: not finite",
+    ),
+    (
+        "NaN opacity beside an Inf opacity",
+        lambda: inf_opacity_and(("opacity", 8, np.nan)),
+        r"t\.ply: element 'vertex': row 8: property 'opacity': value nan: not finite",
+    ),
+    (
+        "PlayCanvas compressed PLY",
+        playcanvas_compressed,
+        r"^\S*t\.ply: PlayCanvas compressed PLY: not supported yet \(element 'vertex' × 3 with packed_position, "
+        r"packed_rotation, packed_scale, packed_color; element 'chunk' × 1; element 'sh' × 3\); convert it to a 3DGS "
+        r"PLY first with `splat-transform t\.ply t\.3dgs\.ply`$",
+    ),
+    (
+        "PlayCanvas compressed PLY without SH",
+        lambda: playcanvas_compressed(n=300, sh=0),
+        r"t\.ply: PlayCanvas compressed PLY: not supported yet \(element 'vertex' × 300 with packed_position",
+    ),
 ]
 
 
@@ -171,7 +263,7 @@ def inf_opacity_and(bad: tuple[str, int, float]) -> bytes:
 
 def bad_ascii_token() -> bytes:
     head, body = ply_bytes(columns(), fmt="ascii").split(b"end_header\n")
-    return head + b"end_header\n" + b"abc" + body[body.index(b" "):]
+    return head + b"end_header\n" + b"abc" + body[body.index(b" ") :]
 
 
 def with_cols_ascii_nan() -> dict[str, np.ndarray]:
@@ -220,9 +312,13 @@ def test_validate_file_lists_every_problem_with_counts(tmp_path: Path) -> None:
     assert found == {("vertex", None), ("vertex.x", "uchar"), ("vertex.y", "int")}
 
 
-VARIANTS = {"binary_big_endian": {"fmt": "binary_big_endian"}, "ascii": {"fmt": "ascii"},
-            "crlf header": {"newline": "\r\n"}, "ascii crlf": {"fmt": "ascii", "newline": "\r\n"},
-            "trailing comment lines": {"extra_header": "comment made by hand"}}
+VARIANTS = {
+    "binary_big_endian": {"fmt": "binary_big_endian"},
+    "ascii": {"fmt": "ascii"},
+    "crlf header": {"newline": "\r\n"},
+    "ascii crlf": {"fmt": "ascii", "newline": "\r\n"},
+    "trailing comment lines": {"extra_header": "comment made by hand"},
+}
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -310,17 +406,30 @@ def sog_meta(version: int | None = 2) -> dict:
     """A PlayCanvas SOG meta.json: version 2 (codebooks) or, for None, version 1 (shape/dtype, no version key)."""
     if version is None:
         box = {"shape": [4, 3], "dtype": "float32", "mins": [-1.0, -1.0, -1.0], "maxs": [1.0, 1.0, 1.0]}
-        return {"means": {**box, "files": ["means_l.webp", "means_u.webp"]},
-                "scales": {**box, "files": ["scales.webp"]},
-                "quats": {"shape": [4, 4], "dtype": "uint8", "encoding": "quaternion_packed", "files": ["quats.webp"]},
-                "sh0": {"shape": [4, 1, 4], "dtype": "float32", "mins": [0.0] * 4, "maxs": [1.0] * 4,
-                        "files": ["sh0.webp"]}}
+        return {
+            "means": {**box, "files": ["means_l.webp", "means_u.webp"]},
+            "scales": {**box, "files": ["scales.webp"]},
+            "quats": {"shape": [4, 4], "dtype": "uint8", "encoding": "quaternion_packed", "files": ["quats.webp"]},
+            "sh0": {
+                "shape": [4, 1, 4],
+                "dtype": "float32",
+                "mins": [0.0] * 4,
+                "maxs": [1.0] * 4,
+                "files": ["sh0.webp"],
+            },
+        }
     codebook = np.linspace(-4, 4, 256).tolist()
-    return {"version": version, "asset": {"generator": "splat-transform v1.4.0"}, "count": 4, "antialias": False,
-            "means": {"mins": [-1.0, -1.0, -1.0], "maxs": [1.0, 1.0, 1.0], "files": ["means_l.webp", "means_u.webp"]},
-            "scales": {"codebook": codebook, "files": ["scales.webp"]}, "quats": {"files": ["quats.webp"]},
-            "sh0": {"codebook": codebook, "files": ["sh0.webp"]},
-            "shN": {"count": 16, "bands": 1, "codebook": codebook, "files": ["shN_centroids.webp", "shN_labels.webp"]}}
+    return {
+        "version": version,
+        "asset": {"generator": "splat-transform v1.4.0"},
+        "count": 4,
+        "antialias": False,
+        "means": {"mins": [-1.0, -1.0, -1.0], "maxs": [1.0, 1.0, 1.0], "files": ["means_l.webp", "means_u.webp"]},
+        "scales": {"codebook": codebook, "files": ["scales.webp"]},
+        "quats": {"files": ["quats.webp"]},
+        "sh0": {"codebook": codebook, "files": ["sh0.webp"]},
+        "shN": {"count": 16, "bands": 1, "codebook": codebook, "files": ["shN_centroids.webp", "shN_labels.webp"]},
+    }
 
 
 def sog_folder(tmp_path: Path, version: int | None = 2) -> Path:
@@ -334,31 +443,57 @@ def sog_folder(tmp_path: Path, version: int | None = 2) -> Path:
     return folder
 
 
-SOG_MESSAGE = (r"scene/meta\.json: SOG \(PlayCanvas\) meta\.json: not supported yet \(version 2, 4 splats, images "
-               r"means_l\.webp, means_u\.webp, scales\.webp …\); convert it to a 3DGS PLY first with "
-               r"`splat-transform meta\.json scene\.ply`$")
+SOG_MESSAGE = (
+    r"scene/meta\.json: SOG \(PlayCanvas\) meta\.json: not supported yet \(version 2, 4 splats, images "
+    r"means_l\.webp, means_u\.webp, scales\.webp …\); convert it to a 3DGS PLY first with "
+    r"`splat-transform meta\.json scene\.ply`$"
+)
 
 SEQUENCE_CASES = [
     ("SOG meta.json", lambda tmp_path: sog_folder(tmp_path) / "meta.json", SOG_MESSAGE),
     ("SOG folder", sog_folder, SOG_MESSAGE),
-    ("SOG version 1 meta.json", lambda tmp_path: sog_folder(tmp_path, version=None) / "meta.json",
-     r"scene/meta\.json: SOG \(PlayCanvas\) meta\.json: not supported yet \(version 1, images means_l\.webp"),
-    ("missing frame", seq_missing_frame,
-     r"seq/sequence\.json: value 'frame_0001\.ply': at JSON pointer '/frames/1/file': frame 1 is missing"),
-    ("extra frame", seq_extra_frame,
-     r"seq/sequence\.json: value 'frame_0009\.ply': 1 frame file\(s\) in the folder are not listed in 'frames'"),
-    ("manifest fails schema", seq_schema,
-     r"seq/sequence\.json: at JSON pointer '/fps': 'fast' is not of type 'number', 'null'"),
-    ("file name leaves folder", seq_bad_file_name,
-     r"seq/sequence\.json: at JSON pointer '/frames/2/file': '\.\./frame_0002\.ply' does not match"),
-    ("times not increasing", seq_times,
-     r"seq/sequence\.json: value 0\.0: at JSON pointer '/frames/2/time': frame times must be strictly increasing"),
-    ("frame with a different count", seq_count,
-     r"seq/frame_0001\.ply: element 'vertex': value 3: frame 1 has 3 splats but the canonical canonical\.ply has 4"),
+    (
+        "SOG version 1 meta.json",
+        lambda tmp_path: sog_folder(tmp_path, version=None) / "meta.json",
+        r"scene/meta\.json: SOG \(PlayCanvas\) meta\.json: not supported yet \(version 1, images means_l\.webp",
+    ),
+    (
+        "missing frame",
+        seq_missing_frame,
+        r"seq/sequence\.json: value 'frame_0001\.ply': at JSON pointer '/frames/1/file': frame 1 is missing",
+    ),
+    (
+        "extra frame",
+        seq_extra_frame,
+        r"seq/sequence\.json: value 'frame_0009\.ply': 1 frame file\(s\) in the folder are not listed in 'frames'",
+    ),
+    (
+        "manifest fails schema",
+        seq_schema,
+        r"seq/sequence\.json: at JSON pointer '/fps': 'fast' is not of type 'number', 'null'",
+    ),
+    (
+        "file name leaves folder",
+        seq_bad_file_name,
+        r"seq/sequence\.json: at JSON pointer '/frames/2/file': '\.\./frame_0002\.ply' does not match",
+    ),
+    (
+        "times not increasing",
+        seq_times,
+        r"seq/sequence\.json: value 0\.0: at JSON pointer '/frames/2/time': frame times must be strictly increasing",
+    ),
+    (
+        "frame with a different count",
+        seq_count,
+        r"seq/frame_0001\.ply: element 'vertex': value 3: frame 1 has 3 splats but the canonical canonical\.ply has 4",
+    ),
     ("invalid JSON", seq_bad_json, r"seq/sequence\.json: not valid JSON: .*\(line 2, column 12\)"),
     ("no manifest", seq_no_manifest, r"seq: no sequence\.json in this folder \(4 \.ply files found\)"),
-    ("NaN inside a frame", seq_nan_frame,
-     r"seq/frame_0002\.ply: element 'vertex': row 2: property 'x': value nan: not finite"),
+    (
+        "NaN inside a frame",
+        seq_nan_frame,
+        r"seq/frame_0002\.ply: element 'vertex': row 2: property 'x': value nan: not finite",
+    ),
 ]
 
 
@@ -374,10 +509,14 @@ def test_manifest_is_checked_before_writing(tmp_path: Path) -> None:
     asset = asset.replace(metadata=asset.metadata.replace(provenance={"tool": object()}))
     with pytest.raises(FormatError, match=r"seq/sequence\.json: the manifest cannot be written as JSON"):
         animus3d_io.save(asset, tmp_path / "seq")
-    with pytest.raises(FormatError, match=r"sequence\.json: at JSON pointer '/fps': -1 is less than or equal to the "
-                                          r"minimum of 0"):
-        ply_sequence.check_manifest({"format": "animus3d-ply-sequence", "version": 1, "fps": -1, "frames": []},
-                                    tmp_path / "sequence.json")
+    with pytest.raises(
+        FormatError,
+        match=r"sequence\.json: at JSON pointer '/fps': -1 is less than or equal to the "
+        r"minimum of 0",
+    ):
+        ply_sequence.check_manifest(
+            {"format": "animus3d-ply-sequence", "version": 1, "fps": -1, "frames": []}, tmp_path / "sequence.json"
+        )
     bad = random_asset(n=3, frames=2)
     bad = bad.replace(metadata=bad.metadata.replace(color_space="rec2020"))
     with pytest.raises(FormatError, match=r"seq/sequence\.json: at JSON pointer '/color_space': 'rec2020' is not"):

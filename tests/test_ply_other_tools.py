@@ -23,14 +23,17 @@ from tests.strategies import random_asset
 NAMES = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
          "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]  # fmt: skip
 OPACITY = np.array([0.3, np.inf, -np.inf, np.inf, -2.0, np.inf, -np.inf, 1.5], np.float64)
-WARNING = (r"g\.ply: element 'vertex': row 1: property 'opacity': value inf: infinite opacity logits: "
-           r"\+inf in 3 rows \(first row 1\), read as opacity 1; -inf in 2 rows \(first row 2\), read as opacity 0 "
-           r"\(splat-transform writes logit\(1\) = \+inf when an opacity rounds to 1; "
-           r"our writer writes finite logits\)")
+WARNING = (
+    r"g\.ply: element 'vertex': row 1: property 'opacity': value inf: infinite opacity logits: "
+    r"\+inf in 3 rows \(first row 1\), read as opacity 1; -inf in 2 rows \(first row 2\), read as opacity 0 "
+    r"\(splat-transform writes logit\(1\) = \+inf when an opacity rounds to 1; "
+    r"our writer writes finite logits\)"
+)
 
 
-def hand_written(path: Path, opacity: np.ndarray = OPACITY, text: bool = False, byte_order: str = "<",
-                 opacity_dtype: str = "f4") -> np.ndarray:
+def hand_written(
+    path: Path, opacity: np.ndarray = OPACITY, text: bool = False, byte_order: str = "<", opacity_dtype: str = "f4"
+) -> np.ndarray:
     """A splat-transform-like PLY written with plyfile (not by our writer); returns its rows."""
     n = len(opacity)
     rows = np.zeros(n, [(name, opacity_dtype if name == "opacity" else "f4") for name in NAMES])
@@ -49,8 +52,12 @@ def _one_warning(record: pytest.WarningsRecorder) -> None:
     assert len(mine) == 1 and issubclass(mine[0].category, UserWarning), [str(w.message) for w in record]
 
 
-VARIANTS = {"binary little-endian": {}, "binary big-endian": {"byte_order": ">"}, "ascii": {"text": True},
-            "double opacity": {"opacity_dtype": "f8"}}
+VARIANTS = {
+    "binary little-endian": {},
+    "binary big-endian": {"byte_order": ">"},
+    "ascii": {"text": True},
+    "double opacity": {"opacity_dtype": "f8"},
+}
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -73,9 +80,12 @@ def test_infinite_opacity_logits_read_as_1_and_0_with_one_warning(variant: str, 
 def test_the_warning_counts_each_sign_even_when_one_is_absent(tmp_path: Path) -> None:
     path = tmp_path / "g.ply"
     hand_written(path, opacity=np.array([0.0, 1.0, 0.5, np.inf]))
-    with pytest.warns(UserWarning, match=r"g\.ply: element 'vertex': row 3: property 'opacity': value inf: "
-                                         r"infinite opacity logits: \+inf in 1 row \(first row 3\), read as opacity "
-                                         r"1; -inf in 0 rows, read as opacity 0") as record:
+    with pytest.warns(
+        UserWarning,
+        match=r"g\.ply: element 'vertex': row 3: property 'opacity': value inf: "
+        r"infinite opacity logits: \+inf in 1 row \(first row 3\), read as opacity "
+        r"1; -inf in 0 rows, read as opacity 0",
+    ) as record:
         splats, _ = ply.read_splats(path)
     _one_warning(record)
     assert splats.opacities[3] == 1.0
@@ -89,9 +99,12 @@ def test_infinite_opacities_in_many_chunks_make_one_warning(tmp_path: Path) -> N
     opacity[[20_001, 25_000, 38_000]] = np.inf
     path = tmp_path / "g.ply"
     hand_written(path, opacity=opacity)
-    with pytest.warns(UserWarning, match=r"row 17000: property 'opacity': value -inf: infinite opacity logits: "
-                                         r"\+inf in 3 rows \(first row 20001\), read as opacity 1; -inf in 2 rows "
-                                         r"\(first row 17000\)") as record:
+    with pytest.warns(
+        UserWarning,
+        match=r"row 17000: property 'opacity': value -inf: infinite opacity logits: "
+        r"\+inf in 3 rows \(first row 20001\), read as opacity 1; -inf in 2 rows "
+        r"\(first row 17000\)",
+    ) as record:
         splats, _ = ply.read_splats(path)
     _one_warning(record)
     assert splats.opacities.sum() == 3.0 + (n - 5) * 0.5
@@ -104,7 +117,8 @@ def test_validate_file_lists_infinite_opacities_as_a_warning(tmp_path: Path) -> 
         warnings.simplefilter("error")  # listed, not warned
         problems = ply.validate_file(path)
     assert [(p.severity, p.attribute, p.index, p.value, p.count) for p in problems] == [
-        ("warning", "vertex.opacity", 1, np.inf, 5)]
+        ("warning", "vertex.opacity", 1, np.inf, 5)
+    ]
     assert re.search(r"infinite opacity logits: \+inf in 3 rows", problems[0].message)
 
 
@@ -148,14 +162,22 @@ def test_a_sequence_reads_infinite_opacities_through_the_same_code(tmp_path: Pat
         asset = animus3d_io.load(folder)
     mine = [str(w.message) for w in record if "infinite opacity logits" in str(w.message)]
     assert len(mine) == 2, mine  # one per file, each naming its file
-    assert re.search(r"seq/frame_0001\.ply: element 'vertex': row 2: property 'opacity': value inf: infinite "
-                     r"opacity logits: \+inf in 1 row \(first row 2\), read as opacity 1; -inf in 0 rows", mine[0])
-    assert re.search(r"seq/frame_0002\.ply: element 'vertex': row 0: property 'opacity': value -inf: .*"
-                     r"-inf in 1 row \(first row 0\), read as opacity 0", mine[1])
+    assert re.search(
+        r"seq/frame_0001\.ply: element 'vertex': row 2: property 'opacity': value inf: infinite "
+        r"opacity logits: \+inf in 1 row \(first row 2\), read as opacity 1; -inf in 0 rows",
+        mine[0],
+    )
+    assert re.search(
+        r"seq/frame_0002\.ply: element 'vertex': row 0: property 'opacity': value -inf: .*"
+        r"-inf in 1 row \(first row 0\), read as opacity 0",
+        mine[1],
+    )
     baked = asset.baked_motion()
     assert baked.opacities[1, 2] == 1.0 and baked.opacities[2, 0] == 0.0
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         problems = ply_sequence.validate_file(folder)
     assert {(p.severity, p.attribute, p.index) for p in problems} == {
-        ("warning", "frame_0001.ply:vertex.opacity", 2), ("warning", "frame_0002.ply:vertex.opacity", 0)}
+        ("warning", "frame_0001.ply:vertex.opacity", 2),
+        ("warning", "frame_0002.ply:vertex.opacity", 0),
+    }

@@ -62,8 +62,14 @@ def test_layout_manifest_and_independent_frame_files(tmp_path: Path) -> None:
     folder = tmp_path / "walk"
     assert animus3d_io.save(asset, folder) == [folder]
     names = sorted(p.name for p in folder.iterdir())
-    assert names == ["canonical.ply", "frame_0000.ply", "frame_0001.ply", "frame_0002.ply", "frame_0003.ply",
-                     "sequence.json"]
+    assert names == [
+        "canonical.ply",
+        "frame_0000.ply",
+        "frame_0001.ply",
+        "frame_0002.ply",
+        "frame_0003.ply",
+        "sequence.json",
+    ]
     manifest = json.loads((folder / "sequence.json").read_text())
     assert list(Draft202012Validator(SCHEMA).iter_errors(manifest)) == []
     assert manifest["fps"] == 24.0 and manifest["frame"] == "RDF" and manifest["canonical"] == "canonical.ply"
@@ -146,8 +152,11 @@ def test_frames_may_not_change_colour_unless_asked(tmp_path: Path) -> None:
     animus3d_io.save(asset, folder)
     recoloured = asset.splats.replace(sh=asset.splats.sh + np.float32(0.5))
     ply.write_splats(asset.motion.frame(1, recoloured), folder / "frame_0001.ply")
-    with pytest.raises(FormatError, match=r"frame_0001\.ply: element 'vertex': row 0: property 'f_dc_0': "
-                                          r"frame 1: colour \(SH\) differs"):
+    with pytest.raises(
+        FormatError,
+        match=r"frame_0001\.ply: element 'vertex': row 0: property 'f_dc_0': "
+        r"frame 1: colour \(SH\) differs",
+    ):
         animus3d_io.load(folder)
     with pytest.warns(UserWarning, match="the canonical's values are kept"):
         got = ply_sequence.read(folder, varying="canonical")
@@ -174,8 +183,11 @@ def test_refuses_to_replace_a_folder_that_is_not_a_sequence(tmp_path: Path) -> N
     folder = tmp_path / "docs"
     folder.mkdir()
     (folder / "thesis.tex").write_text("precious")
-    with pytest.raises(FormatError, match=r"docs: the folder holds files that are not part of a PLY sequence "
-                                          r"\(thesis\.tex\)"):
+    with pytest.raises(
+        FormatError,
+        match=r"docs: the folder holds files that are not part of a PLY sequence "
+        r"\(thesis\.tex\)",
+    ):
         animus3d_io.save(random_asset(n=2, frames=1), folder)
     assert (folder / "thesis.tex").read_text() == "precious"
 

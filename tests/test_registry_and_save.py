@@ -15,8 +15,9 @@ from animus3d_io.errors import MissingDependencyError, UnknownFormatError, Valid
 from animus3d_io.registry import FormatEntry
 
 FAKE = FormatEntry("fake", "test-only JSON", (".fake",), "tests._fake_format", magic=(b"FAKESPLAT",))
-NEEDS_MISSING = FormatEntry("needy", "needs a missing lib", (".needy",), "tests._fake_format",
-                            requires=("no_such_library_xyz",), extra="needy")
+NEEDS_MISSING = FormatEntry(
+    "needy", "needs a missing lib", (".needy",), "tests._fake_format", requires=("no_such_library_xyz",), extra="needy"
+)
 
 
 @pytest.fixture
@@ -55,8 +56,11 @@ def test_an_unknown_format_is_refused_without_echoing_the_file(tmp_path):
     with pytest.raises(UnknownFormatError) as caught:
         animus3d_io.load(path)
     message = str(caught.value)
-    assert re.search(r"secret\.xyz: unrecognised format \(its first bytes match no format's magic, and no format "
-                     r"reads the suffix '\.xyz'\); known formats: ", message), message
+    assert re.search(
+        r"secret\.xyz: unrecognised format \(its first bytes match no format's magic, and no format "
+        r"reads the suffix '\.xyz'\); known formats: ",
+        message,
+    ), message
     assert "PASSWORD" not in message and "hunter" not in message and "b'" not in message
 
 

@@ -80,8 +80,9 @@ def small_disk(tmp_path: Path):
         pytest.skip("no mount/umount command to mount a small tmpfs")
     disk = tmp_path / "disk"
     disk.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={DISK_SIZE}", "tmpfs", str(disk)],
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={DISK_SIZE}", "tmpfs", str(disk)], capture_output=True, text=True
+    )
     if done.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip() or done.returncode}")
     yield disk
@@ -143,9 +144,7 @@ def test_a_truncated_package_is_refused(tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------------------- 2. durability
 @pytest.mark.parametrize("name", NAMES)
-def test_temporaries_are_fsynced_before_the_rename_and_the_folder_after(
-    tmp_path: Path, monkeypatch, name: str
-) -> None:
+def test_temporaries_are_fsynced_before_the_rename_and_the_folder_after(tmp_path: Path, monkeypatch, name: str) -> None:
     target = tmp_path / "out" / name
     animus3d_io.save(_asset(name, big=False), target)  # the second save replaces existing outputs
     events: list[tuple] = []
@@ -174,7 +173,7 @@ def test_temporaries_are_fsynced_before_the_rename_and_the_folder_after(
         if out.is_dir():
             for inner in out.iterdir():
                 assert (inner.stat().st_ino, False) in synced_before, f"{inner} was not fsynced"
-        synced_after = {(e[1], e[2]) for e in events[i + 1:] if e[0] == "fsync"}
+        synced_after = {(e[1], e[2]) for e in events[i + 1 :] if e[0] == "fsync"}
         assert (out.parent.stat().st_ino, True) in synced_after, f"{out.parent} was not fsynced after the rename"
 
 
@@ -270,7 +269,6 @@ def test_a_stale_old_folder_is_put_back_when_its_sequence_is_missing(tmp_path: P
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
 
 
-
 def test_a_failed_folder_rename_puts_the_old_sequence_back(tmp_path: Path, monkeypatch) -> None:
     seq = tmp_path / "seq"
     animus3d_io.save(_asset("seq", big=False), seq)
@@ -287,6 +285,7 @@ def test_a_failed_folder_rename_puts_the_old_sequence_back(tmp_path: Path, monke
         animus3d_io.save(_asset("seq", big=True), seq)
     monkeypatch.undo()
     assert _snapshot(tmp_path) == before
+
 
 _HANG = r"""
 import sys, time
@@ -322,8 +321,13 @@ def test_a_killed_save_is_cleaned_up_by_the_next_one(tmp_path: Path, name: str, 
     target = tmp_path / "out" / name
     animus3d_io.save(_asset(name, big=False), target)
     before = target.read_bytes()
-    child = subprocess.Popen([sys.executable, "-c", _HANG, str(target), kind], cwd=REPO, stdout=subprocess.PIPE,
-                             stderr=subprocess.DEVNULL, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", _HANG, str(target), kind],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         assert child.stdout.readline().strip() == "writing"
     finally:
@@ -363,7 +367,7 @@ def test_usdz_uses_no_system_temp_folder(tmp_path: Path, monkeypatch) -> None:
     target = tmp_path / "out" / "a.usdz"
     animus3d_io.save(_asset("a.usdz", big=False), target)
     assert asked == [] and list(system_tmp.iterdir()) == []
-    (layer_file, out, listing), = seen
+    ((layer_file, out, listing),) = seen
     assert listing == []
     assert layer_file.parent == out.parent and layer_file.parent.parent == target.parent  # scratch beside target
     assert atomic.parse_temp_name(layer_file.parent.name, "a.usdz") == ("tmp", atomic.host_tag(), os.getpid())

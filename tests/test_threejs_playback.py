@@ -29,8 +29,10 @@ N, T, FPS = 50, 5, 24.0
 
 pytestmark = [
     pytest.mark.node,
-    pytest.mark.skipif(not (NODE_DIR / "node_modules" / "three").is_dir() or shutil.which("node") is None,
-                       reason="tools/node/node_modules/three is absent (npm ci --prefix tools/node) or node missing"),
+    pytest.mark.skipif(
+        not (NODE_DIR / "node_modules" / "three").is_dir() or shutil.which("node") is None,
+        reason="tools/node/node_modules/three is absent (npm ci --prefix tools/node) or node missing",
+    ),
 ]
 
 
@@ -45,21 +47,31 @@ def moving_asset(frame: str) -> SplatAsset:
     rng = np.random.default_rng(7)
     means = rng.normal(size=(N, 3))
     quats = unit_quats(rng.normal(size=(N, 4))).astype(np.float64)
-    splats = Splats(means=means, quats=quats, scales=rng.uniform(0.01, 0.2, (N, 3)), opacities=rng.uniform(0.2, 1, N),
-                    sh=rng.normal(size=(N, 4, 3)) * 0.3)
+    splats = Splats(
+        means=means,
+        quats=quats,
+        scales=rng.uniform(0.01, 0.2, (N, 3)),
+        opacities=rng.uniform(0.2, 1, N),
+        sh=rng.normal(size=(N, 4, 3)) * 0.3,
+    )
     offsets, fquats = [], []
     for k in range(T):
         r = _rotation(np.array([0.3, 1.0, 0.2]), 0.25 * k)
         offsets.append(means @ r.T + np.array([0.2, -0.1, 0.05]) * k - means)
         fquats.append(quat_multiply(np.broadcast_to(matrix_to_quat(r), (N, 4)), quats))
-    motion = BakedMotion(times=np.arange(T) / FPS, offsets=np.stack(offsets), quats=np.stack(fquats),
-                         scales=splats.scales[None] * np.linspace(1, 1.5, T)[:, None, None],
-                         opacities=np.clip(splats.opacities[None] * np.linspace(1, 0.8, T)[:, None], 0, 1))
+    motion = BakedMotion(
+        times=np.arange(T) / FPS,
+        offsets=np.stack(offsets),
+        quats=np.stack(fquats),
+        scales=splats.scales[None] * np.linspace(1, 1.5, T)[:, None, None],
+        opacities=np.clip(splats.opacities[None] * np.linspace(1, 0.8, T)[:, None], 0, 1),
+    )
     return SplatAsset(splats, motion, Metadata(name="mover", fps=FPS, frame=CoordinateFrame(frame)))
 
 
-def three_play(path: Path, times: list[float], expect: np.ndarray | None = None,
-               plugin: bool = False) -> tuple[dict, np.ndarray]:
+def three_play(
+    path: Path, times: list[float], expect: np.ndarray | None = None, plugin: bool = False
+) -> tuple[dict, np.ndarray]:
     out = path.with_suffix(".positions.f32")
     cmd = ["node", str(SCRIPT), str(path), "--times", ",".join(repr(t) for t in times), "--out", str(out)]
     if expect is not None:

@@ -147,12 +147,15 @@ def test_colmap_frame_is_rotated_to_y_up(tmp_path: Path) -> None:
     assert not np.allclose(got.splats.sh[:, 1:], asset.splats.sh[:, 1:])
 
 
-@pytest.mark.parametrize(("frame", "up_axis", "stage_up", "read_frame"), [
-    ("RFU", None, "Z", "RFU"),
-    ("RUB", None, "Y", "RUB"),
-    ("RUB", "Z", "Z", "RFU"),
-    ("RFU", "Y", "Y", "RUB"),
-])
+@pytest.mark.parametrize(
+    ("frame", "up_axis", "stage_up", "read_frame"),
+    [
+        ("RFU", None, "Z", "RFU"),
+        ("RUB", None, "Y", "RUB"),
+        ("RUB", "Z", "Z", "RFU"),
+        ("RFU", "Y", "Y", "RUB"),
+    ],
+)
 def test_up_axis(tmp_path: Path, frame: str, up_axis, stage_up: str, read_frame: str) -> None:
     from animus3d_io.transforms import convert_frame
 
@@ -219,13 +222,15 @@ def _third_party_stage(path: Path, prims: int = 1, half: bool = False, xform: bo
             gs.CreateOrientationshAttr().Set(Vt.QuathArray.FromNumpy(np.tile(np.float16([0, 0, 0, 1]), (4, 1))))
             gs.CreateOpacitieshAttr().Set(Vt.HalfArray.FromNumpy(np.full(4, 0.5, np.float16)))
             gs.CreateRadianceSphericalHarmonicsDegreeAttr().Set(0)
-            gs.CreateRadianceSphericalHarmonicsCoefficientshAttr().Set(Vt.Vec3hArray.FromNumpy(np.zeros((4, 3),
-                                                                                                        np.float16)))
+            gs.CreateRadianceSphericalHarmonicsCoefficientshAttr().Set(
+                Vt.Vec3hArray.FromNumpy(np.zeros((4, 3), np.float16))
+            )
         else:
             gs.CreatePositionsAttr().Set(Vt.Vec3fArray.FromNumpy(m))
             gs.CreateRadianceSphericalHarmonicsDegreeAttr().Set(0)
-            gs.CreateRadianceSphericalHarmonicsCoefficientsAttr().Set(Vt.Vec3fArray.FromNumpy(np.zeros((4, 3),
-                                                                                                       np.float32)))
+            gs.CreateRadianceSphericalHarmonicsCoefficientsAttr().Set(
+                Vt.Vec3fArray.FromNumpy(np.zeros((4, 3), np.float32))
+            )
     stage.Save()
     return means
 
@@ -278,17 +283,32 @@ def _broken(path: Path, mutate) -> Path:
 
 
 REFUSALS = [
-    ("short sample", lambda p: p.GetAttribute("scales").Set(Vt.Vec3fArray(4), Usd.TimeCode(1)),
-     r"element '/asset11/Splats': property 'scales': value 4: at time code 1.0: 4 entries, but positions holds N=5"),
-    ("positions sample", lambda p: p.GetAttribute("positions").Set(Vt.Vec3fArray(6), Usd.TimeCode(2)),
-     r"property 'positions': value 6: at time code 2.0: 6 entries"),
-    ("sh length", lambda p: p.GetAttribute("radiance:sphericalHarmonicsCoefficients").Set(Vt.Vec3fArray(5)),
-     r"property 'radiance:sphericalHarmonicsCoefficients': value 5: SH array holds 5 coefficients; "
-     r"N·\(d\+1\)² = 5·4 = 20"),
-    ("sh degree sampled", lambda p: p.GetAttribute("radiance:sphericalHarmonicsDegree").Set(1, Usd.TimeCode(0)),
-     r"property 'radiance:sphericalHarmonicsDegree'.*uniform but has 1 time samples"),
-    ("sh degree 7", lambda p: p.GetAttribute("radiance:sphericalHarmonicsDegree").Set(7),
-     r"value 7: SH degree must be 0, 1, 2 or 3"),
+    (
+        "short sample",
+        lambda p: p.GetAttribute("scales").Set(Vt.Vec3fArray(4), Usd.TimeCode(1)),
+        r"element '/asset11/Splats': property 'scales': value 4: at time code 1.0: 4 entries, but positions holds N=5",
+    ),
+    (
+        "positions sample",
+        lambda p: p.GetAttribute("positions").Set(Vt.Vec3fArray(6), Usd.TimeCode(2)),
+        r"property 'positions': value 6: at time code 2.0: 6 entries",
+    ),
+    (
+        "sh length",
+        lambda p: p.GetAttribute("radiance:sphericalHarmonicsCoefficients").Set(Vt.Vec3fArray(5)),
+        r"property 'radiance:sphericalHarmonicsCoefficients': value 5: SH array holds 5 coefficients; "
+        r"N·\(d\+1\)² = 5·4 = 20",
+    ),
+    (
+        "sh degree sampled",
+        lambda p: p.GetAttribute("radiance:sphericalHarmonicsDegree").Set(1, Usd.TimeCode(0)),
+        r"property 'radiance:sphericalHarmonicsDegree'.*uniform but has 1 time samples",
+    ),
+    (
+        "sh degree 7",
+        lambda p: p.GetAttribute("radiance:sphericalHarmonicsDegree").Set(7),
+        r"value 7: SH degree must be 0, 1, 2 or 3",
+    ),
     ("no positions", lambda p: p.RemoveProperty("positions"), r"has no positions"),
 ]
 
@@ -334,11 +354,13 @@ def test_motion_field_embedded_bit_for_bit(tmp_path: Path) -> None:
     field = pytest.importorskip("animus3d_io.field")
     cfg = field.MotionFieldConfig(
         grid=field.GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=4),
-        mlp=field.MLPConfig(trunk_width=8, head_width=8), frames=3,
+        mlp=field.MLPConfig(trunk_width=8, head_width=8),
+        frames=3,
     )
     f = field.MotionField.initial(cfg, seed=3)
-    arrays = {k: (v + np.float32(1e-3) * np.arange(v.size, dtype=np.float32).reshape(v.shape)) for k, v in
-              f.arrays.items()}
+    arrays = {
+        k: (v + np.float32(1e-3) * np.arange(v.size, dtype=np.float32).reshape(v.shape)) for k, v in f.arrays.items()
+    }
     f = field.MotionField(cfg, arrays)
     base = random_asset(seed=13, n=6, frames=0, name="asset13", **USD)
     asset = base.replace(motion=field.FieldMotion(f), metadata=base.metadata.replace(fps=None))
@@ -350,8 +372,9 @@ def test_motion_field_embedded_bit_for_bit(tmp_path: Path) -> None:
         assert got.motion.field.equals(f)
         for name, value in f.arrays.items():
             assert got.motion.field.arrays[name].tobytes() == value.tobytes(), name
-        np.testing.assert_allclose(got.baked_motion().offsets, asset.baked_motion().offsets,
-                                   atol=offsets_tolerance(asset))
+        np.testing.assert_allclose(
+            got.baked_motion().offsets, asset.baked_motion().offsets, atol=offsets_tolerance(asset)
+        )
         stage = Usd.Stage.Open(str(path))
         prim = stage.GetPrimAtPath("/asset13/Splats")
         assert "Animus3DMotionFieldAPI" in prim.GetMetadata("apiSchemas").GetAddedOrExplicitItems()
@@ -360,8 +383,11 @@ def test_motion_field_embedded_bit_for_bit(tmp_path: Path) -> None:
 
 def test_field_through_frame_change_keeps_the_field(tmp_path: Path) -> None:
     field = pytest.importorskip("animus3d_io.field")
-    cfg = field.MotionFieldConfig(grid=field.GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
-                                  mlp=field.MLPConfig(trunk_width=4, head_width=4), frames=2)
+    cfg = field.MotionFieldConfig(
+        grid=field.GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
+        mlp=field.MLPConfig(trunk_width=4, head_width=4),
+        frames=2,
+    )
     f = field.MotionField.initial(cfg, seed=4)
     base = random_asset(seed=14, n=4, frames=0, frame="RDF", provenance=PROVENANCE)
     asset = base.replace(motion=field.FieldMotion(f))
@@ -389,21 +415,25 @@ print(got.motion.kind, sum(v.size for v in got.motion.field.arrays.values()))
 
 def test_field_reads_without_the_schema_plugin(tmp_path: Path) -> None:
     field = pytest.importorskip("animus3d_io.field")
-    cfg = field.MotionFieldConfig(grid=field.GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
-                                  mlp=field.MLPConfig(trunk_width=4, head_width=4), frames=2)
+    cfg = field.MotionFieldConfig(
+        grid=field.GridConfig(resolution=(3, 3, 3, 2), multires=(1,), features=2),
+        mlp=field.MLPConfig(trunk_width=4, head_width=4),
+        frames=2,
+    )
     f = field.MotionField.initial(cfg, seed=5)
     base = random_asset(seed=15, n=4, frames=0, **USD)
     path = tmp_path / "f.usdc"
     a3.save(base.replace(motion=field.FieldMotion(f)), path)
-    out = subprocess.run([sys.executable, "-c", _WITHOUT_PLUGIN, str(path)], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-c", _WITHOUT_PLUGIN, str(path)], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["field", str(sum(v.size for v in f.arrays.values()))]
 
 
 def test_schema_plugin_registers_when_we_load_usd_first() -> None:
-    code = ("import animus3d_io.formats.usd as u; from pxr import Usd; "
-            "d = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('Animus3DMotionFieldAPI'); "
-            "print(u.SCHEMA_REGISTERED, sorted(d.GetPropertyNames()))")
+    code = (
+        "import animus3d_io.formats.usd as u; from pxr import Usd; "
+        "d = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('Animus3DMotionFieldAPI'); "
+        "print(u.SCHEMA_REGISTERED, sorted(d.GetPropertyNames()))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.startswith("True ['animus3d:motionField:arrayNames', 'animus3d:motionField:config'")
 
@@ -416,8 +446,9 @@ def test_import_animus3d_io_does_not_import_pxr() -> None:
 
 def test_static_asset_metadata_and_empty_asset(tmp_path: Path) -> None:
     asset = random_asset(seed=16, n=0, frames=0, **USD)
-    asset = asset.replace(metadata=Metadata(name="empty one", meters_per_unit=0.01, color_space="lin_rec709_display",
-                                            frame="RFU"))
+    asset = asset.replace(
+        metadata=Metadata(name="empty one", meters_per_unit=0.01, color_space="lin_rec709_display", frame="RFU")
+    )
     path = tmp_path / "empty.usdc"
     a3.save(asset, path, validate=False)  # animus3d_io.validate cannot check N = 0 yet (reported)
     stage = Usd.Stage.Open(str(path))

@@ -55,12 +55,15 @@ def test_sh_primvar_has_vertex_interpolation_and_element_size(tmp_path: Path, de
 
 # ------------------------------------------------------------------------ metersPerUnit and upAxis
 @pytest.mark.parametrize("suffix", [".usda", ".usdc", ".usdz", ".usd"])
-@pytest.mark.parametrize(("frame", "options", "up", "mpu"), [
-    ("RDF", {}, "Y", 1.0),
-    ("RUB", {"fallback": False}, "Y", 0.01),
-    ("RFU", {"half": True}, "Z", 1.0),
-    ("RDF", {"up_axis": "Z", "fallback_purpose": "proxy"}, "Z", 0.01),  # 0.01 is USD's fallback: still authored
-])
+@pytest.mark.parametrize(
+    ("frame", "options", "up", "mpu"),
+    [
+        ("RDF", {}, "Y", 1.0),
+        ("RUB", {"fallback": False}, "Y", 0.01),
+        ("RFU", {"half": True}, "Z", 1.0),
+        ("RDF", {"up_axis": "Z", "fallback_purpose": "proxy"}, "Z", 0.01),  # 0.01 is USD's fallback: still authored
+    ],
+)
 def test_every_stage_authors_meters_per_unit_and_up_axis(tmp_path: Path, suffix, frame, options, up, mpu) -> None:
     """Blender imports a stage without metersPerUnit at 0.01 scale."""
     asset = random_asset(seed=3, n=5, frames=2)
@@ -111,14 +114,16 @@ def test_write_refuses_an_old_usd_core(tmp_path: Path, monkeypatch) -> None:
 def test_import_refuses_an_old_usd_core(tmp_path: Path) -> None:
     path = tmp_path / "a.usda"
     animus3d_io.save(random_asset(seed=2, n=3), path)
-    code = ("from pxr import Usd\n"
-            "Usd.GetVersion = lambda: (0, 25, 5)\n"
-            "import animus3d_io\n"
-            "from animus3d_io.errors import MissingDependencyError\n"
-            "try:\n"
-            f"    animus3d_io.load({str(path)!r})\n"
-            "except MissingDependencyError as exc:\n"
-            "    print('refused:', exc)\n")
+    code = (
+        "from pxr import Usd\n"
+        "Usd.GetVersion = lambda: (0, 25, 5)\n"
+        "import animus3d_io\n"
+        "from animus3d_io.errors import MissingDependencyError\n"
+        "try:\n"
+        f"    animus3d_io.load({str(path)!r})\n"
+        "except MissingDependencyError as exc:\n"
+        "    print('refused:', exc)\n"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "refused: format 'usd': usd-core 25.5 is installed" in res.stdout

@@ -56,8 +56,13 @@ def test_time_samples_and_stage_timing(written) -> None:
     assert stage.GetTimeCodesPerSecond() == fps
     assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (codes[0], codes[-1])
     assert UsdGeom.GetStageUpAxis(stage) == "Y"
-    for attr in (gs.GetPositionsAttr(), gs.GetOrientationsAttr(), gs.GetScalesAttr(), gs.GetOpacitiesAttr(),
-                 gs.GetExtentAttr()):
+    for attr in (
+        gs.GetPositionsAttr(),
+        gs.GetOrientationsAttr(),
+        gs.GetScalesAttr(),
+        gs.GetOpacitiesAttr(),
+        gs.GetExtentAttr(),
+    ):
         assert list(attr.GetTimeSamples()) == codes, attr.GetName()
     assert gs.GetRadianceSphericalHarmonicsCoefficientsAttr().GetNumTimeSamples() == 0
     for k, code in enumerate(codes):
@@ -100,7 +105,7 @@ def test_extent_bounds_every_3_sigma_ellipsoid_at_every_sample(written) -> None:
         rot = quat_to_matrix(splats.quats)
         for axis in range(3):
             for sign in (-1, 1):
-                tip = splats.means + sign * 3 * rot[:, :, axis] * splats.scales[:, axis:axis + 1]
+                tip = splats.means + sign * 3 * rot[:, :, axis] * splats.scales[:, axis : axis + 1]
                 assert (tip >= lo - 1e-5).all() and (tip <= hi + 1e-5).all()
 
 

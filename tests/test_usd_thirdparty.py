@@ -49,8 +49,9 @@ def small_ply(tmp_path_factory) -> tuple[Path, np.ndarray]:
 
 
 def _convert(ply: Path, out: Path) -> None:
-    subprocess.run([sys.executable, "-m", "gsplat2USD", "-i", str(ply), "-o", str(out)], check=True,
-                   capture_output=True, text=True)
+    subprocess.run(
+        [sys.executable, "-m", "gsplat2USD", "-i", str(ply), "-o", str(out)], check=True, capture_output=True, text=True
+    )
 
 
 def test_read_converter_output(small_ply, tmp_path: Path) -> None:
@@ -61,8 +62,7 @@ def test_read_converter_output(small_ply, tmp_path: Path) -> None:
     assert asset.count == SUBSET and asset.splats.sh_degree == 0 and asset.motion is None
     assert asset.metadata.frame.code == "RUB"  # the converter writes upAxis Y and does not rotate
     np.testing.assert_array_equal(asset.splats.means, np.stack([v["x"], v["y"], v["z"]], axis=1))
-    np.testing.assert_allclose(asset.splats.scales, np.exp(np.stack([v[f"scale_{i}"] for i in range(3)], 1)),
-                               rtol=1e-6)
+    np.testing.assert_allclose(asset.splats.scales, np.exp(np.stack([v[f"scale_{i}"] for i in range(3)], 1)), rtol=1e-6)
     np.testing.assert_allclose(asset.splats.opacities, sigmoid(v["opacity"]), rtol=1e-6, atol=1e-7)
     quats, _ = normalize_quats(np.stack([v[f"rot_{i}"] for i in range(4)], axis=1))
     np.testing.assert_allclose(asset.splats.quats, quats, atol=1e-6)

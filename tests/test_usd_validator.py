@@ -52,46 +52,118 @@ def _set(name: str, value, time=None):
             attr.Set(value)
         else:
             attr.Set(value, time)
+
     return mutate
 
 
 BROKEN = [
-    ("count at a time sample", _set("positions", Vt.Vec3fArray(N - 1), 1.0),
-     "Splats.positions", "t=1", "3 entries, but N=4"),
-    ("count of orientations", _set("orientations", Vt.QuatfArray([Gf.Quatf(1, 0, 0, 0)] * (N + 2))),
-     "Splats.orientations", "default", "6 entries, but N=4"),
+    (
+        "count at a time sample",
+        _set("positions", Vt.Vec3fArray(N - 1), 1.0),
+        "Splats.positions",
+        "t=1",
+        "3 entries, but N=4",
+    ),
+    (
+        "count of orientations",
+        _set("orientations", Vt.QuatfArray([Gf.Quatf(1, 0, 0, 0)] * (N + 2))),
+        "Splats.orientations",
+        "default",
+        "6 entries, but N=4",
+    ),
     ("count of a sampled scale", _set("scales", Vt.Vec3fArray(2), 0.0), "Splats.scales", "t=0", "2 entries"),
-    ("SH length", _set("radiance:sphericalHarmonicsCoefficients", Vt.Vec3fArray(5)),
-     "Splats.radiance:sphericalHarmonicsCoefficients", "default", "5 coefficients, but N·(d+1)² = 4·4 = 16"),
-    ("SH degree out of range", _set("radiance:sphericalHarmonicsDegree", 5),
-     "Splats.radiance:sphericalHarmonicsDegree", None, "SH degree must be 0, 1, 2 or 3"),
-    ("zero quaternion", _set("orientations", Vt.QuatfArray([Gf.Quatf(0, 0, 0, 0)] + [Gf.Quatf(1, 0, 0, 0)] * 3)),
-     "Splats.orientations", ("default", 0), "zero quaternion"),
-    ("non-unit quaternion", _set("orientations", Vt.QuatfArray([Gf.Quatf(1, 0, 0, 0)] * 3 + [Gf.Quatf(2, 0, 0, 0)])),
-     "Splats.orientations", ("default", 3), "not a unit quaternion"),
-    ("negative sigma", _set("scales", Vt.Vec3fArray([Gf.Vec3f(0.1, -0.2, 0.1)] * N)),
-     "Splats.scales", ("default", 0), "σ must be ≥ 0"),
-    ("opacity above one", _set("opacities", Vt.FloatArray([0.5, 5.0, 0.5, 0.5])),
-     "Splats.opacities", ("default", 1), "α must be in [0, 1]"),
-    ("opacity below zero at a sample", _set("opacities", Vt.FloatArray([0.5, 0.5, -0.1, 0.5]), 1.0),
-     "Splats.opacities", ("t=1", 2), "α must be in [0, 1]"),
-    ("NaN position", _set("positions", Vt.Vec3fArray([Gf.Vec3f(float("nan"), 0, 0)] * N)),
-     "Splats.positions", ("default", 0), "not finite"),
+    (
+        "SH length",
+        _set("radiance:sphericalHarmonicsCoefficients", Vt.Vec3fArray(5)),
+        "Splats.radiance:sphericalHarmonicsCoefficients",
+        "default",
+        "5 coefficients, but N·(d+1)² = 4·4 = 16",
+    ),
+    (
+        "SH degree out of range",
+        _set("radiance:sphericalHarmonicsDegree", 5),
+        "Splats.radiance:sphericalHarmonicsDegree",
+        None,
+        "SH degree must be 0, 1, 2 or 3",
+    ),
+    (
+        "zero quaternion",
+        _set("orientations", Vt.QuatfArray([Gf.Quatf(0, 0, 0, 0)] + [Gf.Quatf(1, 0, 0, 0)] * 3)),
+        "Splats.orientations",
+        ("default", 0),
+        "zero quaternion",
+    ),
+    (
+        "non-unit quaternion",
+        _set("orientations", Vt.QuatfArray([Gf.Quatf(1, 0, 0, 0)] * 3 + [Gf.Quatf(2, 0, 0, 0)])),
+        "Splats.orientations",
+        ("default", 3),
+        "not a unit quaternion",
+    ),
+    (
+        "negative sigma",
+        _set("scales", Vt.Vec3fArray([Gf.Vec3f(0.1, -0.2, 0.1)] * N)),
+        "Splats.scales",
+        ("default", 0),
+        "σ must be ≥ 0",
+    ),
+    (
+        "opacity above one",
+        _set("opacities", Vt.FloatArray([0.5, 5.0, 0.5, 0.5])),
+        "Splats.opacities",
+        ("default", 1),
+        "α must be in [0, 1]",
+    ),
+    (
+        "opacity below zero at a sample",
+        _set("opacities", Vt.FloatArray([0.5, 0.5, -0.1, 0.5]), 1.0),
+        "Splats.opacities",
+        ("t=1", 2),
+        "α must be in [0, 1]",
+    ),
+    (
+        "NaN position",
+        _set("positions", Vt.Vec3fArray([Gf.Vec3f(float("nan"), 0, 0)] * N)),
+        "Splats.positions",
+        ("default", 0),
+        "not finite",
+    ),
     ("missing extent", lambda p: p.RemoveProperty("extent"), "Splats.extent", None, "missing"),
-    ("extent too small at a sample", _set("extent", Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(1, 1, 1)]), 1.0),
-     "Splats.extent", "t=1", "too small: does not contain the splat centres"),
-    ("extent not time-sampled", lambda p: p.GetAttribute("extent").ClearAtTime(0.0) and
-     p.GetAttribute("extent").ClearAtTime(1.0), "Splats.extent", None, "not; author it per sample"),
-    ("time-sampled SH degree", _set("radiance:sphericalHarmonicsDegree", 1, 0.0),
-     "Splats.radiance:sphericalHarmonicsDegree", None, "uniform attribute has 1 time samples"),
-    ("time-sampled sorting hint", lambda p: UsdVol.ParticleField3DGaussianSplat(p).CreateSortingModeHintAttr().Set(
-        "zDepth", 3.0), "Splats.sortingModeHint", None, "uniform attribute has 1 time samples"),
+    (
+        "extent too small at a sample",
+        _set("extent", Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(1, 1, 1)]), 1.0),
+        "Splats.extent",
+        "t=1",
+        "too small: does not contain the splat centres",
+    ),
+    (
+        "extent not time-sampled",
+        lambda p: p.GetAttribute("extent").ClearAtTime(0.0) and p.GetAttribute("extent").ClearAtTime(1.0),
+        "Splats.extent",
+        None,
+        "not; author it per sample",
+    ),
+    (
+        "time-sampled SH degree",
+        _set("radiance:sphericalHarmonicsDegree", 1, 0.0),
+        "Splats.radiance:sphericalHarmonicsDegree",
+        None,
+        "uniform attribute has 1 time samples",
+    ),
+    (
+        "time-sampled sorting hint",
+        lambda p: UsdVol.ParticleField3DGaussianSplat(p).CreateSortingModeHintAttr().Set("zDepth", 3.0),
+        "Splats.sortingModeHint",
+        None,
+        "uniform attribute has 1 time samples",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("case", "mutate", "attribute", "index", "message"), BROKEN, ids=[b[0] for b in BROKEN])
-def test_each_broken_class_is_caught_and_generic_validators_miss_it(tmp_path: Path, case, mutate, attribute, index,
-                                                                     message) -> None:
+def test_each_broken_class_is_caught_and_generic_validators_miss_it(
+    tmp_path: Path, case, mutate, attribute, index, message
+) -> None:
     path = tmp_path / "broken.usda"
     stage = _good_stage(path)
     assert splat_problems(stage) == []
@@ -125,7 +197,8 @@ def test_points_count_over_time(tmp_path: Path) -> None:
     stage.Save()
     assert [str(p) for p in usd.validate_file(path, generic=False)] == [
         "error: /Root/Fallback.points[t=2]: value 5: 5 points, but 4 at the default time; USD holds instead of "
-        "interpolating"]
+        "interpolating"
+    ]
 
 
 def test_generic_validators_do_run(tmp_path: Path) -> None:
@@ -134,8 +207,10 @@ def test_generic_validators_do_run(tmp_path: Path) -> None:
     UsdVol.ParticleField3DGaussianSplat.Define(stage, "/S").CreatePositionsAttr().Set(Vt.Vec3fArray(0))
     stage.Save()
     names = {p.attribute for p in usd.validate_file(path)}
-    assert {"usd:usdGeomValidators:StageMetadataChecker.MissingUpAxisMetadata",
-            "usd:usdValidation:StageMetadataChecker.MissingDefaultPrim"} <= names
+    assert {
+        "usd:usdGeomValidators:StageMetadataChecker.MissingUpAxisMetadata",
+        "usd:usdValidation:StageMetadataChecker.MissingDefaultPrim",
+    } <= names
 
 
 @pytest.mark.parametrize("suffix", [".usda", ".usdc", ".usdz"])
@@ -154,11 +229,14 @@ def _zip(path: Path, layer: Path, compress: bool = False, pad: bool = False) -> 
         zf.write(layer, "x.usdc")
 
 
-@pytest.mark.parametrize(("case", "compress", "pad", "message"), [
-    ("unaligned", False, False, "not a multiple of 64"),
-    ("compressed", True, False, "compressed entry"),
-    ("first file not a layer", False, True, "first file of a usdz package must be a USD layer"),
-])
+@pytest.mark.parametrize(
+    ("case", "compress", "pad", "message"),
+    [
+        ("unaligned", False, False, "not a multiple of 64"),
+        ("compressed", True, False, "compressed entry"),
+        ("first file not a layer", False, True, "first file of a usdz package must be a USD layer"),
+    ],
+)
 def test_usdz_packaging_rules(tmp_path: Path, case, compress, pad, message) -> None:
     layer = tmp_path / "x.usdc"
     a3.save(random_asset(seed=32, n=5, frame="RUB", provenance=PROVENANCE), layer)

@@ -56,8 +56,14 @@ NODE_MODULES = ROOT / "tools" / "node" / "node_modules"
 DRIVER = ROOT / "tools" / "web" / "render_splats.mjs"
 SPLAT_TRANSFORM = NODE_MODULES / "@playcanvas" / "splat-transform" / "bin" / "cli.mjs"
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
-PACKAGES = ["playwright-core", "three", "@sparkjsdev/spark", "@babylonjs/core", "@babylonjs/loaders",
-            "@playcanvas/splat-transform"]
+PACKAGES = [
+    "playwright-core",
+    "three",
+    "@sparkjsdev/spark",
+    "@babylonjs/core",
+    "@babylonjs/loaders",
+    "@playcanvas/splat-transform",
+]
 DOCS_IMAGE = ROOT / "docs" / "images" / "glb_orientation.png"
 
 SIZE = 256
@@ -80,20 +86,28 @@ MOVED_DIFF = 40
 ORIENTATION_OUTPUTS = ["glb", "glb-st-option", "glb-splat-transform"]
 """Static GLBs of the same PLY: ours (default orientation), ours with orientation="splat-transform",
 and splat-transform's own."""
-RENDERERS = {"three": ["ply", "seq", "flipbook", "morph", *ORIENTATION_OUTPUTS],
-             "babylon": ["ply", "seq", "flipbook", "morph", *ORIENTATION_OUTPUTS],
-             "spark": ["ply", "seq", "flipbook", "morph"]}
+RENDERERS = {
+    "three": ["ply", "seq", "flipbook", "morph", *ORIENTATION_OUTPUTS],
+    "babylon": ["ply", "seq", "flipbook", "morph", *ORIENTATION_OUTPUTS],
+    "spark": ["ply", "seq", "flipbook", "morph"],
+}
 """Which outputs each renderer is given (Spark has no glTF reader: its glb jobs record that)."""
 
-EXPECTED_PLY_VIEW = {"three": ("upside down", "head right"), "spark": ("upside down", "head right"),
-                     "babylon": ("upright", "head left")}
+EXPECTED_PLY_VIEW = {
+    "three": ("upside down", "head right"),
+    "spark": ("upside down", "head right"),
+    "babylon": ("upright", "head left"),
+}
 """What each renderer shows of an RDF (+y down) PLY from the +Z camera. A PLY records no frame:
 three and Spark draw the stored coordinates in their +Y-up world (upside down, the usual look of a
 3DGS PLY); Babylon's PLY loader flips Y into its left-handed world, which maps the PLY's +z
 (forward) to Babylon's forward, so from +Z the upright figure is seen from behind."""
 
-EXPECTED_GLB_VIEW = {"glb": ("upright", "head right"), "glb-st-option": ("upright", "head left"),
-                     "glb-splat-transform": ("upright", "head left")}
+EXPECTED_GLB_VIEW = {
+    "glb": ("upright", "head right"),
+    "glb-st-option": ("upright", "head left"),
+    "glb-splat-transform": ("upright", "head left"),
+}
 """What three and Babylon show of the same RDF PLY as a GLB, from the +Z camera. Ours turns it 180°
 about X (its front faces +Z: seen as the capture camera saw it, head right); splat-transform's turns
 it 180° about Z (front −Z: seen from behind, head left), and so does ours with
@@ -102,10 +116,14 @@ orientation="splat-transform"."""
 pytestmark = [
     pytest.mark.node,
     pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed"),
-    pytest.mark.skipif(not all((NODE_MODULES / p).is_dir() for p in PACKAGES),
-                       reason=f"tools/node/node_modules lacks one of {PACKAGES} (run: npm ci --prefix tools/node)"),
-    pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
-                       reason=f"no Chromium at {CHROMIUM} (Debian: apt-get install -y chromium; or set $CHROMIUM)"),
+    pytest.mark.skipif(
+        not all((NODE_MODULES / p).is_dir() for p in PACKAGES),
+        reason=f"tools/node/node_modules lacks one of {PACKAGES} (run: npm ci --prefix tools/node)",
+    ),
+    pytest.mark.skipif(
+        not os.access(CHROMIUM, os.X_OK),
+        reason=f"no Chromium at {CHROMIUM} (Debian: apt-get install -y chromium; or set $CHROMIUM)",
+    ),
 ]
 
 
@@ -119,8 +137,11 @@ def figure_asset() -> SplatAsset:
     sh[legs, 0] = (np.array(BLUE) - 0.5) / C0
     offsets = np.zeros((T, len(means), 3))
     offsets[:, head, 1] = -LIFT * np.arange(T)[:, None] / (T - 1)
-    return SplatAsset(s.replace(sh=sh), BakedMotion(times=np.arange(T) / FPS, offsets=offsets),
-                      Metadata(name="figure", fps=FPS, frame=CoordinateFrame("RDF")))
+    return SplatAsset(
+        s.replace(sh=sh),
+        BakedMotion(times=np.arange(T) / FPS, offsets=offsets),
+        Metadata(name="figure", fps=FPS, frame=CoordinateFrame("RDF")),
+    )
 
 
 FILES = {  # output → (file under the data folder, loader kind, times)
@@ -146,27 +167,53 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> dict:
     ply = animus3d_io.load(data / "figure.ply")  # the PLY splat-transform converts, as our reader sees it
     animus3d_io.save(ply, data / "figure.glb")
     animus3d_io.save(ply, data / "figure_orientation_splat_transform.glb", orientation="splat-transform")
-    subprocess.run(["node", str(SPLAT_TRANSFORM), "-q", "-w", str(data / "figure.ply"),
-                    str(data / "figure_by_splat_transform.glb")], check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [
+            "node",
+            str(SPLAT_TRANSFORM),
+            "-q",
+            "-w",
+            str(data / "figure.ply"),
+            str(data / "figure_by_splat_transform.glb"),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     jobs = []
     for renderer, outputs in RENDERERS.items():
         for out in outputs:
-            for key in (["seq0", "seq2"] if out == "seq" else [out]):
+            for key in ["seq0", "seq2"] if out == "seq" else [out]:
                 file, kind, times = FILES[key]
-                jobs.append({"id": f"{renderer}-{key}", "renderer": renderer, "file": file, "kind": kind,
-                             "times": times})
+                jobs.append(
+                    {"id": f"{renderer}-{key}", "renderer": renderer, "file": file, "kind": kind, "times": times}
+                )
     spec = tmp_path_factory.mktemp("web_jobs") / "jobs.json"
     spec.write_text(json.dumps({"data_dir": str(data), "size": SIZE, "jobs": jobs}))
-    out = Path(os.environ["ANIMUS3D_WEB_SHOTS"]) if os.environ.get("ANIMUS3D_WEB_SHOTS") else \
-        tmp_path_factory.mktemp("web_shots")
-    res = subprocess.run(["node", str(DRIVER), str(spec), str(out)], capture_output=True, text=True, timeout=400,
-                         check=False, env={**os.environ, "CHROMIUM": CHROMIUM})
+    out = (
+        Path(os.environ["ANIMUS3D_WEB_SHOTS"])
+        if os.environ.get("ANIMUS3D_WEB_SHOTS")
+        else tmp_path_factory.mktemp("web_shots")
+    )
+    res = subprocess.run(
+        ["node", str(DRIVER), str(spec), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=400,
+        check=False,
+        env={**os.environ, "CHROMIUM": CHROMIUM},
+    )
     assert res.returncode == 0, f"render_splats.mjs failed:\n{res.stdout}\n{res.stderr}"
     report = json.loads((out / "report.json").read_text())
     print(f"\nweb renderer screenshots: {out}")
     summary: dict = {"renderers": report["renderers"], "browser": report["browser"], "jobs": {}}
-    web = {"report": report, "out": out, "jobs": {j["id"]: j for j in report["jobs"]}, "summary": summary,
-           "n": len(asset.splats.means)}
+    web = {
+        "report": report,
+        "out": out,
+        "jobs": {j["id"]: j for j in report["jobs"]},
+        "summary": summary,
+        "n": len(asset.splats.means),
+    }
     yield web
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
 
@@ -187,11 +234,20 @@ def measure(img: np.ndarray, bg: np.ndarray) -> dict:
         ys, xs = np.nonzero(mask)
         return (float(ys.mean()), float(xs.mean())) if len(ys) else None
 
-    m = {"fg": int(fg.sum()), "red": int(red.sum()), "blue": int(blue.sum()), "fg_at": centroid(fg),
-         "head_at": centroid(red), "legs_at": centroid(blue), "mask": fg}
+    m = {
+        "fg": int(fg.sum()),
+        "red": int(red.sum()),
+        "blue": int(blue.sum()),
+        "fg_at": centroid(fg),
+        "head_at": centroid(red),
+        "legs_at": centroid(blue),
+        "mask": fg,
+    }
     if m["head_at"] and m["legs_at"]:
-        m["view"] = ("upright" if m["head_at"][0] < m["legs_at"][0] else "upside down",
-                     "head right" if m["head_at"][1] > m["fg_at"][1] else "head left")
+        m["view"] = (
+            "upright" if m["head_at"][0] < m["legs_at"][0] else "upside down",
+            "head right" if m["head_at"][1] > m["fg_at"][1] else "head left",
+        )
     else:
         m["view"] = None
     return m
@@ -214,8 +270,9 @@ def shots_of(web: dict, job_id: str) -> tuple[dict, list[dict]]:
 
 
 def check_visible(job: dict, m: dict, web: dict) -> None:
-    assert m["fg"] >= MIN_VISIBLE, \
+    assert m["fg"] >= MIN_VISIBLE, (
         f"{job['id']} t={m['t']}: only {m['fg']} pixels differ from the background ({m['png']})"
+    )
     assert m["stable"], f"{job['id']} t={m['t']}: the picture did not settle (two shots in a row never agreed)"
     assert m["red"] >= 50 and m["blue"] >= 100, f"{job['id']}: head/legs colours not found ({m['png']})"
     # The renderer's own splat objects (not a point-cloud fallback), one per glTF frame node, holding
@@ -236,9 +293,13 @@ def motion(a: dict, b: dict) -> dict:
     near_head = ys <= top + 0.45 * (bottom - top) if head_on_top else ys >= bottom - 0.45 * (bottom - top)
     at_head_end = float(np.mean(near_head)) if len(ys) else 1.0
     gap = lambda m: abs(m["legs_at"][0] - m["head_at"][0])  # noqa: E731 — head–legs distance, any orientation
-    return {"moved_pixels": int(moved.sum()), "moved_at_head_end": at_head_end,
-            "head_rise_px": a["head_at"][0] - b["head_at"][0], "head_leg_gap_growth_px": gap(b) - gap(a),
-            "legs_shift_px": float(np.hypot(*np.subtract(a["legs_at"], b["legs_at"])))}
+    return {
+        "moved_pixels": int(moved.sum()),
+        "moved_at_head_end": at_head_end,
+        "head_rise_px": a["head_at"][0] - b["head_at"][0],
+        "head_leg_gap_growth_px": gap(b) - gap(a),
+        "legs_shift_px": float(np.hypot(*np.subtract(a["legs_at"], b["legs_at"]))),
+    }
 
 
 def record(web: dict, key: str, **facts) -> None:
@@ -258,8 +319,9 @@ def test_ply_is_visible(web: dict, renderer: str) -> None:
     job, (m,) = shots_of(web, f"{renderer}-ply")
     check_visible(job, m, web)
     record(web, f"{renderer}/ply", visible=True, pixels=m["fg"], view=m["view"], png=m["png"], info=job["info"])
-    assert m["view"] == EXPECTED_PLY_VIEW[renderer], \
+    assert m["view"] == EXPECTED_PLY_VIEW[renderer], (
         f"{renderer} shows the PLY {m['view']} now: update docs/compatibility.md"
+    )
 
 
 @pytest.mark.parametrize("renderer", ["three", "babylon", "spark"])
@@ -283,8 +345,16 @@ def test_flipbook_glb_plays_upright(web: dict, renderer: str) -> None:
         check_visible(job, m, web)
         assert m["view"] == ("upright", "head right"), f"{renderer} t={m['t']}: {m['view']} ({m['png']})"
     mv = motion(m0, m1)
-    record(web, f"{renderer}/glb-flipbook", visible=True, view=m0["view"], motion=mv, plays=True,
-           png=[m0["png"], m1["png"]], info=job["info"])
+    record(
+        web,
+        f"{renderer}/glb-flipbook",
+        visible=True,
+        view=m0["view"],
+        motion=mv,
+        plays=True,
+        png=[m0["png"], m1["png"]],
+        info=job["info"],
+    )
     # glTF's frame is +Y up: the head rises on screen, by LIFT/2 (≈22 px at this camera)
     assert mv["head_rise_px"] >= 10 and mv["legs_shift_px"] <= 1.5, mv
     assert mv["moved_pixels"] >= 100 and mv["moved_at_head_end"] >= 0.9, mv
@@ -301,11 +371,21 @@ def test_morph_glb_loads_and_is_recorded(web: dict, renderer: str) -> None:
     mv = motion(m0, m1)
     plays = mv["moved_pixels"] >= 100 and mv["head_rise_px"] >= 5
     frozen = mv["moved_pixels"] < 20 and abs(mv["head_rise_px"]) < 1
-    record(web, f"{renderer}/glb-morph", visible=True, view=m0["view"], motion=mv,
-           plays=plays, frozen=frozen, png=[m0["png"], m1["png"]], info=job["info"])
+    record(
+        web,
+        f"{renderer}/glb-morph",
+        visible=True,
+        view=m0["view"],
+        motion=mv,
+        plays=plays,
+        frozen=frozen,
+        png=[m0["png"], m1["png"]],
+        info=job["info"],
+    )
     if not frozen:
-        warnings.warn(f"{renderer} no longer shows a morph-target glb frozen ({mv}): update docs/compatibility.md",
-                      stacklevel=1)
+        warnings.warn(
+            f"{renderer} no longer shows a morph-target glb frozen ({mv}): update docs/compatibility.md", stacklevel=1
+        )
 
 
 @pytest.mark.parametrize("output", ["flipbook", "morph"])
@@ -345,8 +425,11 @@ def test_orientation_figure(web: dict) -> None:
     orientation="splat-transform", splat-transform's (t = 0 shots), each labelled."""
     image = pytest.importorskip("PIL.Image")
     draw_mod = pytest.importorskip("PIL.ImageDraw")
-    labels = {"glb": "animus3d (default)", "glb-st-option": 'animus3d orientation=\n"splat-transform"',
-              "glb-splat-transform": "splat-transform 3.10\n(its GLB)"}
+    labels = {
+        "glb": "animus3d (default)",
+        "glb-st-option": 'animus3d orientation=\n"splat-transform"',
+        "glb-splat-transform": "splat-transform 3.10\n(its GLB)",
+    }
     head, pad = 34, 4
     sheet = image.new("RGB", (len(labels) * (SIZE + pad) + 64, 2 * (SIZE + pad) + head), (255, 255, 255))
     draw = draw_mod.Draw(sheet)
@@ -359,8 +442,9 @@ def test_orientation_figure(web: dict) -> None:
             job = web["jobs"][f"{renderer}-{output}"]
             shot = job["shots"][1]
             px = np.fromfile(web["out"] / shot["rgba"], np.uint8).reshape(shot["height"], shot["width"], 4)
-            sheet.paste(image.fromarray(np.ascontiguousarray(px[..., :3])),
-                        (64 + col * (SIZE + pad), head + row * (SIZE + pad)))
+            sheet.paste(
+                image.fromarray(np.ascontiguousarray(px[..., :3])), (64 + col * (SIZE + pad), head + row * (SIZE + pad))
+            )
     out = web["out"] / "orientation.png"
     sheet.save(out, optimize=True)
     assert out.stat().st_size < 200_000

@@ -32,8 +32,11 @@ def run(args: argparse.Namespace) -> int:
     asset = contain(source.name, args.input, load, args.input, format=source.name)  # a USD crash: an error
     if field_view(asset.motion) is None:
         kind = "static" if asset.motion is None else asset.motion.kind
-        print(f"animus3d bake: error: {args.input}: holds no motion field (its motion is {kind}); "
-              "only an asset with a field can be re-baked", file=sys.stderr)
+        print(
+            f"animus3d bake: error: {args.input}: holds no motion field (its motion is {kind}); "
+            "only an asset with a field can be re-baked",
+            file=sys.stderr,
+        )
         return 1
     try:
         baked_asset = rebake(asset, fps=args.fps, frames=args.frames)
@@ -46,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"animus3d bake: error: {args.input}: re-baking produced no frames", file=sys.stderr)
         return 1
     t0, t1 = baked.time_range
-    print(f"baked {baked.num_frames} frames ({t0:.6g} s .. {t1:.6g} s, {baked_asset.metadata.fps:g} fps) "
-          f"of {asset.count:,} splats -> {', '.join(str(p) for p in outputs)}")
+    print(
+        f"baked {baked.num_frames} frames ({t0:.6g} s .. {t1:.6g} s, {baked_asset.metadata.fps:g} fps) "
+        f"of {asset.count:,} splats -> {', '.join(str(p) for p in outputs)}"
+    )
     return 0

@@ -49,18 +49,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = options_epilog()
     parser.add_argument("input", help="file or PLY-sequence folder to read")
-    parser.add_argument("output", nargs="?", help="file or folder to write; the suffix picks the format "
-                                                  "(or give it with -o/--output)")
-    parser.add_argument("-o", "--output", dest="output_path", metavar="OUTPUT",
-                        help="the file or folder to write, as for the other commands (instead of the positional)")
-    parser.add_argument("--frame", type=_frame, metavar="CODE",
-                        help="convert to this coordinate frame first (e.g. RUB, RFU, RDF); positions, rotations "
-                             "and SH are rotated. glTF is always written in glTF's RUB, whatever this says")
+    parser.add_argument(
+        "output", nargs="?", help="file or folder to write; the suffix picks the format (or give it with -o/--output)"
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        dest="output_path",
+        metavar="OUTPUT",
+        help="the file or folder to write, as for the other commands (instead of the positional)",
+    )
+    parser.add_argument(
+        "--frame",
+        type=_frame,
+        metavar="CODE",
+        help="convert to this coordinate frame first (e.g. RUB, RFU, RDF); positions, rotations "
+        "and SH are rotated. glTF is always written in glTF's RUB, whatever this says",
+    )
     parser.add_argument("--format", metavar="NAME", help="output format name (default: from the suffix)")
     parser.add_argument("--input-format", metavar="NAME", help="input format name (default: detected)")
-    parser.add_argument("--option", action="append", type=_option, default=[], metavar="KEY=VALUE",
-                        help="writer option of the output format, repeatable, e.g. --option ascii=true (PLY), "
-                             "--option animation=flipbook (glTF), --option half=true (USD); listed below")
+    parser.add_argument(
+        "--option",
+        action="append",
+        type=_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="writer option of the output format, repeatable, e.g. --option ascii=true (PLY), "
+        "--option animation=flipbook (glTF), --option half=true (USD); listed below",
+    )
 
 
 def _known_option_names() -> set[str]:
@@ -71,16 +87,21 @@ def _output(args: argparse.Namespace) -> str | None:
     """The output path from the positional or ``-o``; None (after a message) when not exactly one is given."""
     flag = args.output_path
     if flag is not None and "=" in flag and parse_key_value(flag)[0] in _known_option_names():
-        print(f"animus3d convert: error: -o {flag!r}: -o is the output path (-o/--output), as in the other "
-              f"commands; pass a writer option with --option {flag}", file=sys.stderr)
+        print(
+            f"animus3d convert: error: -o {flag!r}: -o is the output path (-o/--output), as in the other "
+            f"commands; pass a writer option with --option {flag}",
+            file=sys.stderr,
+        )
         return None
     if args.output is not None and args.output_path is not None:
-        print(f"animus3d convert: error: two outputs given ({args.output!r} and -o {args.output_path!r}); "
-              "give the output once, as a positional or with -o/--output", file=sys.stderr)
+        print(
+            f"animus3d convert: error: two outputs given ({args.output!r} and -o {args.output_path!r}); "
+            "give the output once, as a positional or with -o/--output",
+            file=sys.stderr,
+        )
         return None
     if args.output is None and args.output_path is None:
-        print("animus3d convert: error: no output given; add it after the input or with -o/--output",
-              file=sys.stderr)
+        print("animus3d convert: error: no output given; add it after the input or with -o/--output", file=sys.stderr)
         return None
     return args.output if args.output is not None else args.output_path
 
@@ -106,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     baked = asset.baked_motion()
     frames = 0 if baked is None else baked.num_frames
     change = f", frame {before} → {asset.metadata.frame.code}" if asset.metadata.frame.code != before else ""
-    print(f"{args.input} → {', '.join(str(p) for p in written)}: {asset.count} splats, "
-          f"SH degree {asset.splats.sh_degree}, {frames} frames{change}")
+    print(
+        f"{args.input} → {', '.join(str(p) for p in written)}: {asset.count} splats, "
+        f"SH degree {asset.splats.sh_degree}, {frames} frames{change}"
+    )
     return 0

@@ -20,15 +20,18 @@ def option_lines(entry: FormatEntry) -> list[str]:
     One line per option: ``name (type, default value): description``, from the options dataclass.
     """
     lines = []
-    for role, label in (("write", "write options (convert --option KEY=VALUE, save(..., KEY=VALUE))"),
-                        ("read", "read options (load(..., KEY=VALUE); every format also takes to_frame=CODE|source)")):
+    for role, label in (
+        ("write", "write options (convert --option KEY=VALUE, save(..., KEY=VALUE))"),
+        ("read", "read options (load(..., KEY=VALUE); every format also takes to_frame=CODE|source)"),
+    ):
         cls = entry.options_class(role)
         specs = [] if cls is None else cls.specs()
         lines.append(f"    {label}:" + ("" if specs else " none"))
         for spec in specs:
             text = f"{spec}" + (f": {spec.doc}" if spec.doc else "")
-            lines += textwrap.wrap(text, width=100, initial_indent=" " * 6, subsequent_indent=" " * 10,
-                                  break_on_hyphens=False)
+            lines += textwrap.wrap(
+                text, width=100, initial_indent=" " * 6, subsequent_indent=" " * 10, break_on_hyphens=False
+            )
     return lines
 
 

@@ -150,8 +150,14 @@ def one_line_warnings(command: str) -> Callable[..., None]:
     """A ``warnings.showwarning`` that prints ``animus3d COMMAND: warning: MESSAGE`` on one line to
     stderr (no category, no source file and line: those are for ``--debug``)."""
 
-    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
-             file: object = None, line: str | None = None) -> None:
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: object = None,
+        line: str | None = None,
+    ) -> None:
         text = " ".join(str(message).split())
         print(f"animus3d {command}: warning: {text}", file=sys.stderr)
 

@@ -38,8 +38,14 @@ def check_file(path: Path, format: str | None = None) -> list[Problem]:
         except FormatError as exc:
             return [_problem(exc)]
         except RuntimeError as exc:  # a library's own error (pxr.Tf.ErrorException) or a RecursionError
-            return [Problem("file", None, None, f"the {entry.name} checks failed: {type(exc).__name__}: "
-                            f"{' '.join(str(exc).split())[:300]}")]
+            return [
+                Problem(
+                    "file",
+                    None,
+                    None,
+                    f"the {entry.name} checks failed: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}",
+                )
+            ]
     if any(p.severity == "error" for p in problems):
         return problems
     try:

@@ -61,6 +61,7 @@ def bake_field(field: MotionField, canonical: Splats, times: np.ndarray, chunk: 
 def _head(values: np.ndarray | None, name: str, field: MotionField) -> np.ndarray:
     """The output of head ``name``, which the field's config declares (so evaluation produced it)."""
     if values is None:
-        raise FormatError(f"motion field head {name!r} is declared but gave no output", path=field.source,
-                          attribute=name)
+        raise FormatError(
+            f"motion field head {name!r} is declared but gave no output", path=field.source, attribute=name
+        )
     return values

@@ -121,14 +121,20 @@ class GridConfig:
         object.__setattr__(self, "resolution", _ints(self.resolution, "grid.resolution"))
         object.__setattr__(self, "multires", _ints(self.multires, "grid.multires"))
         if len(self.resolution) != 4:
-            raise ValueError(f"motion field config: grid.resolution {list(self.resolution)}: need 4 values "
-                             f"in 2..{MAX_RESOLUTION}")
+            raise ValueError(
+                f"motion field config: grid.resolution {list(self.resolution)}: need 4 values in 2..{MAX_RESOLUTION}"
+            )
         if not 1 <= len(self.multires) <= MAX_LEVELS:
-            raise ValueError(f"motion field config: grid.multires {list(self.multires)}: need 1..{MAX_LEVELS} "
-                             f"values in 1..{MAX_MULTIRES}")
+            raise ValueError(
+                f"motion field config: grid.multires {list(self.multires)}: need 1..{MAX_LEVELS} "
+                f"values in 1..{MAX_MULTIRES}"
+            )
         object.__setattr__(self, "features", _int(self.features, "grid.features"))
-        for name, allowed in (("combine_planes", COMBINE_PLANES), ("combine_levels", COMBINE_LEVELS),
-                              ("out_of_bounds", ("clamp",))):
+        for name, allowed in (
+            ("combine_planes", COMBINE_PLANES),
+            ("combine_levels", COMBINE_LEVELS),
+            ("out_of_bounds", ("clamp",)),
+        ):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"motion field config: grid.{name} {getattr(self, name)!r}: must be one of {allowed}")
         if self.align_corners is not True:
@@ -252,8 +258,10 @@ class MotionFieldConfig:
         if len(lo) != 3 or len(hi) != 3:
             raise ValueError(f"motion field config: bounds {list(lo)}, {list(hi)}: need 3 values each")
         if not all(np.isfinite(lo + hi)) or not all(h > lo_ for lo_, h in zip(lo, hi)):
-            raise ValueError(f"motion field config: bounds min {list(lo)} max {list(hi)}: "
-                             "must be finite with max > min on every axis")
+            raise ValueError(
+                f"motion field config: bounds min {list(lo)} max {list(hi)}: "
+                "must be finite with max > min on every axis"
+            )
         object.__setattr__(self, "bounds_min", lo)
         object.__setattr__(self, "bounds_max", hi)
         t0, t1 = (float(v) for v in self.time_range)
@@ -338,8 +346,11 @@ class MotionFieldConfig:
             if m.head_depth == 1:
                 heads += head.size * (m.trunk_width + 1)
             else:
-                heads += (m.head_width * (m.trunk_width + 1) + (m.head_depth - 2) * m.head_width * (m.head_width + 1)
-                          + head.size * (m.head_width + 1))
+                heads += (
+                    m.head_width * (m.trunk_width + 1)
+                    + (m.head_depth - 2) * m.head_width * (m.head_width + 1)
+                    + head.size * (m.head_width + 1)
+                )
         return planes + trunk + heads
 
     # ------------------------------------------------------------------ JSON

@@ -72,8 +72,10 @@ class _Tables:
                     # [F, Ra, Rb] -> [Ra*Rb, F] so that one gather returns F contiguous values.
                     space[name] = (a, b, np.ascontiguousarray(plane.reshape(plane.shape[0], -1).T))
             self.levels.append((res, space, time))
-        layer = lambda prefix: (np.ascontiguousarray(field.arrays[prefix + ".weight"].T),  # noqa: E731
-                                field.arrays[prefix + ".bias"])
+        layer = lambda prefix: (
+            np.ascontiguousarray(field.arrays[prefix + ".weight"].T),  # noqa: E731
+            field.arrays[prefix + ".bias"],
+        )
         self.trunk = [layer(f"mlp.trunk.{k}") for k in range(cfg.mlp.trunk_depth)]
         self.heads = {h.name: [layer(f"head.{h.name}.{k}") for k in range(cfg.mlp.head_depth)] for h in cfg.heads}
 
@@ -93,8 +95,9 @@ def _texel(u: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     return i0, (p - i0).astype(np.float32)
 
 
-def _bilinear(table: np.ndarray, rb: int, ia: np.ndarray, wa: np.ndarray, ib: np.ndarray, wb: np.ndarray,
-              out: np.ndarray) -> None:
+def _bilinear(
+    table: np.ndarray, rb: int, ia: np.ndarray, wa: np.ndarray, ib: np.ndarray, wb: np.ndarray, out: np.ndarray
+) -> None:
     """``out[n] = bilinear sample`` of a ``[Ra*Rb, F]`` table at texel ``(ia+wa, ib+wb)``."""
     idx = ia * rb + ib
     va, vb = np.float32(1) - wa, np.float32(1) - wb
@@ -133,8 +136,10 @@ def _check_means(means: np.ndarray) -> np.ndarray:
     finite = np.isfinite(m).all(axis=1)
     if not finite.all():
         i = int(np.flatnonzero(~finite)[0])
-        raise ValueError(f"means: row {i}: value {m[i].tolist()}: not finite; a motion field needs finite positions "
-                         f"({int((~finite).sum())} rows in all)")
+        raise ValueError(
+            f"means: row {i}: value {m[i].tolist()}: not finite; a motion field needs finite positions "
+            f"({int((~finite).sum())} rows in all)"
+        )
     return m
 
 
@@ -169,8 +174,13 @@ def evaluate_many(
     n, t_count, width_f = means.shape[0], times.shape[0], cfg.grid.features
     taus = np.clip(cfg.tau(times), -1.0, 1.0)
     # Time lines per (time, level): tiny, computed once for all chunks.
-    lines = [[{name: (a, _time_line(plane, float(tau))) for name, (a, plane) in time.items()}
-              for (_, _, time) in tables.levels] for tau in taus]
+    lines = [
+        [
+            {name: (a, _time_line(plane, float(tau))) for name, (a, plane) in time.items()}
+            for (_, _, time) in tables.levels
+        ]
+        for tau in taus
+    ]
     outs = {h.name: np.empty((t_count, n, h.size), np.float32) for h in cfg.heads}
     for start in range(0, n, int(chunk)):
         stop = min(n, start + int(chunk))
@@ -182,7 +192,7 @@ def evaluate_many(
         for lv, (res, planes, _) in enumerate(tables.levels):
             per_axis = [_texel(u[:, ax], res[ax]) for ax in range(3)]
             texels.append(per_axis)
-            block = space[:, lv * width_f:(lv + 1) * width_f]
+            block = space[:, lv * width_f : (lv + 1) * width_f]
             first = True
             for _, (a, b, table) in planes.items():
                 (ia, wa), (ib, wb) = per_axis[a], per_axis[b]
@@ -194,7 +204,7 @@ def evaluate_many(
         for k in range(t_count):
             feats[...] = space
             for lv in range(len(tables.levels)):
-                block = feats[:, lv * width_f:(lv + 1) * width_f]
+                block = feats[:, lv * width_f : (lv + 1) * width_f]
                 for _, (a, line) in lines[k][lv].items():
                     ia, wa = texels[lv][a]
                     np.multiply(line[ia], (np.float32(1) - wa)[:, None], out=tmp)

@@ -43,24 +43,29 @@ class MotionField:
         expected = config.array_shapes()
         extra = sorted(set(arrays) - set(expected))
         if extra:
-            raise FormatError(f"unexpected motion field array (expected only {len(expected)} arrays named "
-                              f"like {next(iter(expected))!r})", path=source, attribute=extra[0])
+            raise FormatError(
+                f"unexpected motion field array (expected only {len(expected)} arrays named "
+                f"like {next(iter(expected))!r})",
+                path=source,
+                attribute=extra[0],
+            )
         held: dict[str, np.ndarray] = {}
         for name, shape in expected.items():
             if name not in arrays:
-                raise FormatError(f"motion field array missing (shape {list(shape)} expected)",
-                                  path=source, attribute=name)
+                raise FormatError(
+                    f"motion field array missing (shape {list(shape)} expected)", path=source, attribute=name
+                )
             a = np.asarray(arrays[name])
             if a.dtype != np.float32:
-                raise FormatError("motion field arrays must be float32", path=source, attribute=name,
-                                  value=str(a.dtype))
+                raise FormatError(
+                    "motion field arrays must be float32", path=source, attribute=name, value=str(a.dtype)
+                )
             if tuple(a.shape) != shape:
                 raise FormatError(f"shape must be {list(shape)}", path=source, attribute=name, value=list(a.shape))
             bad = ~np.isfinite(a)
             if bad.any():
                 idx = tuple(int(i) for i in np.argwhere(bad)[0])
-                raise FormatError(f"not finite at index {list(idx)}", path=source, attribute=name,
-                                  value=float(a[idx]))
+                raise FormatError(f"not finite at index {list(idx)}", path=source, attribute=name, value=float(a[idx]))
             a = np.array(a, dtype=np.float32, order="C", copy=True)
             a.setflags(write=False)
             held[name] = a
@@ -127,12 +132,12 @@ class MotionField:
             "kind": "HexPlane + MLP (animus3d.motion_field v1)",
             "size": f"{self.num_parameters:,} parameters, {self.nbytes / 2**20:.2f} MiB float32",
             "levels": f"{g.levels}: {levels} (x×y×z×t), {g.features} features per plane; "
-                      f"planes combined by {g.combine_planes}, levels by {g.combine_levels}",
+            f"planes combined by {g.combine_planes}, levels by {g.combine_levels}",
             "decoder": f"ReLU trunk {m.trunk_depth}×{m.trunk_width}, "
-                       f"heads {m.head_depth} layer(s) of width {m.head_width}",
+            f"heads {m.head_depth} layer(s) of width {m.head_width}",
             "heads": ", ".join(f"{h.name} ({h.apply})" for h in c.heads),
             "time range": f"{c.time_range[0]:.6g} s .. {c.time_range[1]:.6g} s → τ ∈ [−1, 1]; "
-                          f"default bake {c.frames} frames",
+            f"default bake {c.frames} frames",
             "bounds": f"[{lo}] .. [{hi}] (outside: {g.out_of_bounds})",
         }
 
@@ -145,8 +150,10 @@ class MotionField:
         )
 
     def __repr__(self) -> str:
-        return (f"MotionField(levels={self.config.grid.levels}, heads={list(self.config.head_names)}, "
-                f"parameters={self.num_parameters}, time_range={self.config.time_range})")
+        return (
+            f"MotionField(levels={self.config.grid.levels}, heads={list(self.config.head_names)}, "
+            f"parameters={self.num_parameters}, time_range={self.config.time_range})"
+        )
 
     def problems(self) -> list[Problem]:
         """Located problems of the field itself (the constructor already refuses bad arrays).
@@ -159,7 +166,13 @@ class MotionField:
             for plane, _, _ in PLANES:
                 a = self.plane(level, plane)
                 if not a.any():
-                    out.append(Problem(f"motion.field.level{level}.plane_{plane}", None, None,
-                                       "plane is all zeros: every feature of this level is zero",
-                                       severity="warning"))
+                    out.append(
+                        Problem(
+                            f"motion.field.level{level}.plane_{plane}",
+                            None,
+                            None,
+                            "plane is all zeros: every feature of this level is zero",
+                            severity="warning",
+                        )
+                    )
         return out

@@ -84,8 +84,11 @@ class FieldMotion:
                 return self.baked
             times = self.field.config.frame_times()
         times = np.asarray(times, dtype=np.float64)
-        if self.baked is not None and np.array_equal(times, self.baked.times) and self.baked.offsets.shape[1] == \
-                canonical.count:
+        if (
+            self.baked is not None
+            and np.array_equal(times, self.baked.times)
+            and self.baked.offsets.shape[1] == canonical.count
+        ):
             return self.baked
         return bake_field(self.field, canonical, times)
 
@@ -98,8 +101,16 @@ class FieldMotion:
         out = self.field.problems()
         if self.baked is not None:
             for p in motion_problems(self.baked, n):
-                out.append(Problem(p.attribute.replace("motion.", "motion.baked.", 1), p.index, p.value,
-                                   p.message, p.count, p.severity))
+                out.append(
+                    Problem(
+                        p.attribute.replace("motion.", "motion.baked.", 1),
+                        p.index,
+                        p.value,
+                        p.message,
+                        p.count,
+                        p.severity,
+                    )
+                )
         return out
 
     def cache_problems(self, canonical: Splats, atol: float = 1e-4) -> list[Problem]:
@@ -117,8 +128,14 @@ class FieldMotion:
         for name in ("offsets", "quats", "scales", "opacities"):
             a, b = getattr(self.baked, name), getattr(fresh, name)
             if (a is None) != (b is None):
-                out.append(Problem(f"motion.baked.{name}", None, None,
-                                   "present in one of the cache and the field but not the other"))
+                out.append(
+                    Problem(
+                        f"motion.baked.{name}",
+                        None,
+                        None,
+                        "present in one of the cache and the field but not the other",
+                    )
+                )
                 continue
             if a is None:
                 continue
@@ -128,8 +145,15 @@ class FieldMotion:
             diff = diff.reshape(a.shape[0], -1).max(axis=1)
             bad = np.flatnonzero(diff > atol)
             if bad.size:
-                out.append(Problem(f"motion.baked.{name}", int(bad[0]), float(diff[bad[0]]),
-                                   f"cached frame differs from the field by more than {atol}", count=int(bad.size)))
+                out.append(
+                    Problem(
+                        f"motion.baked.{name}",
+                        int(bad[0]),
+                        float(diff[bad[0]]),
+                        f"cached frame differs from the field by more than {atol}",
+                        count=int(bad.size),
+                    )
+                )
         return out
 
     def __repr__(self) -> str:
@@ -200,8 +224,9 @@ def _require_view(asset: SplatAsset) -> FieldView:
     return view
 
 
-def bake_times(asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None,
-               frames: int | None = None) -> np.ndarray:
+def bake_times(
+    asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None, frames: int | None = None
+) -> np.ndarray:
     """The ``[T]`` seconds :func:`bake` uses (at most one of ``times``, ``fps``, ``frames``).
 
     ``fps``: every 1/fps s from the start of the field's time range, up to and including its end
@@ -229,8 +254,9 @@ def bake_times(asset: SplatAsset, times: np.ndarray | None = None, fps: float | 
     return field.config.frame_times()
 
 
-def bake(asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None,
-         frames: int | None = None) -> BakedMotion:
+def bake(
+    asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None, frames: int | None = None
+) -> BakedMotion:
     """Bake an asset's motion field, in the asset's frame (see :func:`bake_times` for which times).
 
     Raises:

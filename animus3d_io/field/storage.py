@@ -34,14 +34,16 @@ def config_dumps(field: MotionField) -> str:
 def config_loads(text: str | bytes, source: str | None = None, attribute: str = "config") -> MotionFieldConfig:
     """Parse and schema-check config JSON text; errors are :class:`FormatError` naming ``source``."""
     if not isinstance(text, (str, bytes, bytearray)):
-        raise FormatError(f"motion field config must be JSON text, not {type(text).__name__}", path=source,
-                          attribute=attribute)
+        raise FormatError(
+            f"motion field config must be JSON text, not {type(text).__name__}", path=source, attribute=attribute
+        )
     data = json_loads(text, path=source, what="motion field config", attribute=attribute)
     return config_from_json(data, source, attribute)
 
 
-def check_parameter_count(config: MotionFieldConfig, shapes: Mapping[str, Sequence[int]], source: str | None = None,
-                          attribute: str = "config") -> None:
+def check_parameter_count(
+    config: MotionFieldConfig, shapes: Mapping[str, Sequence[int]], source: str | None = None, attribute: str = "config"
+) -> None:
     """Refuse a config whose implied arrays are not the ones a file holds, before anything is built.
 
     The count comes in closed form (:attr:`MotionFieldConfig.num_parameters`), so the check costs
@@ -64,24 +66,34 @@ def check_parameter_count(config: MotionFieldConfig, shapes: Mapping[str, Sequen
     expected = config.array_shapes()  # bounded by the config's limits, so cheap to list now
     for name in shapes:
         if name not in expected:
-            raise FormatError(f"unexpected motion field array (the config implies {len(expected)} arrays named "
-                              f"like {next(iter(expected))!r})", path=source, attribute=name)
+            raise FormatError(
+                f"unexpected motion field array (the config implies {len(expected)} arrays named "
+                f"like {next(iter(expected))!r})",
+                path=source,
+                attribute=name,
+            )
     for name, shape in expected.items():
         if name not in shapes:
-            raise FormatError(f"motion field array missing (shape {list(shape)} expected)", path=source,
-                              attribute=name)
+            raise FormatError(f"motion field array missing (shape {list(shape)} expected)", path=source, attribute=name)
         if tuple(int(d) for d in shapes[name]) != shape:
             raise FormatError(f"shape must be {list(shape)}", path=source, attribute=name, value=list(shapes[name]))
-    raise FormatError(f"the config implies {implied:,} float32 values, the file holds {held:,}", path=source,
-                      attribute=attribute, value=held)
+    raise FormatError(
+        f"the config implies {implied:,} float32 values, the file holds {held:,}",
+        path=source,
+        attribute=attribute,
+        value=held,
+    )
 
 
 def config_from_json(data: Any, source: str | None = None, attribute: str = "config") -> MotionFieldConfig:
     """:meth:`MotionFieldConfig.from_json` with errors as :class:`FormatError` naming ``source``."""
     errors = config_json_errors(data)
     if errors:
-        raise FormatError("motion field config does not match motion_field_config.schema.json: " + "; ".join(errors),
-                          path=source, attribute=attribute)
+        raise FormatError(
+            "motion field config does not match motion_field_config.schema.json: " + "; ".join(errors),
+            path=source,
+            attribute=attribute,
+        )
     try:
         return MotionFieldConfig.from_json(data)
     except (ValueError, TypeError, KeyError) as exc:
@@ -98,8 +110,7 @@ def field_to_bytes(field: MotionField) -> bytes:
 
 def _header_metadata(data: bytes, source: str | None) -> dict[str, str]:
     if len(data) < 8:
-        raise FormatError("too short for a safetensors header (8-byte length missing)", path=source,
-                          value=len(data))
+        raise FormatError("too short for a safetensors header (8-byte length missing)", path=source, value=len(data))
     header = _header(data, source)
     meta = header.get("__metadata__", {})
     if not isinstance(meta, dict) or not all(isinstance(v, str) for v in meta.values()):
@@ -111,12 +122,17 @@ def _header(data: bytes, source: str | None) -> dict[str, Any]:
     """The safetensors header JSON (checked by :func:`animus3d_io.json_text.loads`)."""
     (size,) = struct.unpack("<Q", data[:8])
     if size > len(data) - 8:
-        raise FormatError(f"safetensors header length exceeds the {len(data)}-byte data", path=source,
-                          attribute="header length", value=size)
-    header = json_loads(data[8:8 + size], path=source, what="safetensors header", attribute="header")
+        raise FormatError(
+            f"safetensors header length exceeds the {len(data)}-byte data",
+            path=source,
+            attribute="header length",
+            value=size,
+        )
+    header = json_loads(data[8 : 8 + size], path=source, what="safetensors header", attribute="header")
     if not isinstance(header, dict):
-        raise FormatError("safetensors header must be a JSON object", path=source, attribute="header",
-                          value=type(header).__name__)
+        raise FormatError(
+            "safetensors header must be a JSON object", path=source, attribute="header", value=type(header).__name__
+        )
     return header
 
 
@@ -128,8 +144,12 @@ def _tensor_shapes(data: bytes, source: str | None) -> dict[str, list[int]]:
             continue
         shape = entry.get("shape") if isinstance(entry, dict) else None
         if not isinstance(shape, list) or not all(isinstance(d, int) and d >= 0 for d in shape):
-            raise FormatError("safetensors tensor entry needs a 'shape' list of non-negative integers", path=source,
-                              attribute=f"header[{name!r}]", value=shape)
+            raise FormatError(
+                "safetensors tensor entry needs a 'shape' list of non-negative integers",
+                path=source,
+                attribute=f"header[{name!r}]",
+                value=shape,
+            )
         shapes[name] = shape
     return shapes
 
@@ -154,8 +174,7 @@ def field_from_bytes(data: bytes, source: str | None = None, config: MotionField
     if chosen is None:
         raise FormatError(f"safetensors metadata has no {METADATA_KEY!r} and no config was given", path=source)
     if own is not None and config is not None and own != config:
-        raise FormatError("the blob's embedded config differs from the one given", path=source,
-                          attribute=METADATA_KEY)
+        raise FormatError("the blob's embedded config differs from the one given", path=source, attribute=METADATA_KEY)
     check_parameter_count(chosen, _tensor_shapes(bytes(data), source), source)
     try:
         arrays = safetensors.numpy.load(bytes(data))
@@ -221,5 +240,3 @@ def load_field(path: str | Path) -> MotionField:
         if side_config is not None and side_config != own:
             raise FormatError(f"config differs from the one in {path.name}'s metadata", path=str(side))
     return field_from_bytes(data, str(path), config=side_config)
-
-

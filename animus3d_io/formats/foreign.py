@@ -50,8 +50,9 @@ def playcanvas_compressed_error(header: PlyHeader, path: Path) -> FormatError | 
     found += [f"element {e.name!r} × {e.count}" for e in header.elements if e.name in ("chunk", "sh")]
     stem = path.name[: -len(".compressed.ply")] if path.name.lower().endswith(".compressed.ply") else None
     out = f"{stem}.ply" if stem else f"{path.stem}.3dgs.ply"
-    return FormatError(f"PlayCanvas compressed PLY: not supported yet ({'; '.join(found)}); "
-                       f"{_convert_hint(path.name, out)}", path=path)
+    return FormatError(
+        f"PlayCanvas compressed PLY: not supported yet ({'; '.join(found)}); {_convert_hint(path.name, out)}", path=path
+    )
 
 
 def is_sog_meta(data: Any) -> bool:
@@ -68,5 +69,8 @@ def sog_meta_error(data: Any, path: Path) -> FormatError | None:
     files = [f for names in lists if isinstance(names, list) for f in names if isinstance(f, str)]
     images = f", images {', '.join(files[:3])}{' …' if len(files) > 3 else ''}" if files else ""
     count = f", {data['count']} splats" if isinstance(data.get("count"), int) else ""
-    return FormatError(f"SOG (PlayCanvas) meta.json: not supported yet (version {version!r}{count}{images}); "
-                       f"{_convert_hint(path.name, (path.parent.name or 'scene') + '.ply')}", path=path)
+    return FormatError(
+        f"SOG (PlayCanvas) meta.json: not supported yet (version {version!r}{count}{images}); "
+        f"{_convert_hint(path.name, (path.parent.name or 'scene') + '.ply')}",
+        path=path,
+    )

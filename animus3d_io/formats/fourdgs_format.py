@@ -184,8 +184,9 @@ def sniff(head: bytes, path: Path) -> bool:
 
 
 # ----------------------------------------------------------------------------------- reading
-def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None,
-         varying: str = "canonical") -> SplatAsset:
+def read(
+    path: str | Path, *, assume_frame: CoordinateFrame | str | None = None, varying: str = "canonical"
+) -> SplatAsset:
     """Read a ``.4dgs`` file (keyframe-delta, or a static gaussian-birth scene).
 
     Args:

@@ -145,8 +145,7 @@ def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -
         provenance["comments"] = foreign
     if header.obj_info:
         provenance["obj_info"] = list(header.obj_info)
-    return Metadata(name=str(name), frame=frame, meters_per_unit=mpu, color_space=color_space,
-                    provenance=provenance)
+    return Metadata(name=str(name), frame=frame, meters_per_unit=mpu, color_space=color_space, provenance=provenance)
 
 
 # ---------------------------------------------------------------------------------------- write
@@ -188,8 +187,9 @@ def _extra_columns(name: str, values: np.ndarray, n: int) -> list[tuple[str, np.
     """An extra as PLY columns: ``[N]`` stays, ``[N, M]`` becomes ``name_0 .. name_{M-1}``."""
     a = np.asarray(values)
     if a.ndim == 0 or a.shape[0] != n or a.ndim > 2:
-        raise FormatError(f"shape {list(a.shape)}: an extra must be [N] or [N, M] with N={n}",
-                          attribute=f"extras[{name!r}]")
+        raise FormatError(
+            f"shape {list(a.shape)}: an extra must be [N] or [N, M] with N={n}", attribute=f"extras[{name!r}]"
+        )
     if a.dtype == np.bool_:
         a = a.astype(np.uint8)
     elif a.dtype == np.float16:
@@ -199,8 +199,12 @@ def _extra_columns(name: str, values: np.ndarray, n: int) -> list[tuple[str, np.
         info = np.iinfo(small)
         if a.size and (a.min() < info.min or a.max() > info.max):
             i = int(np.flatnonzero((a.reshape(n, -1) < info.min).any(1) | (a.reshape(n, -1) > info.max).any(1))[0])
-            raise FormatError(f"does not fit a PLY {TYPE_NAMES[small.str[1:]]} (PLY has no 64-bit integers)",
-                              attribute=f"extras[{name!r}]", index=i, value=a[i].tolist())
+            raise FormatError(
+                f"does not fit a PLY {TYPE_NAMES[small.str[1:]]} (PLY has no 64-bit integers)",
+                attribute=f"extras[{name!r}]",
+                index=i,
+                value=a[i].tolist(),
+            )
         a = a.astype(small)
     if a.dtype.newbyteorder("<").str[1:] not in TYPE_NAMES:
         raise FormatError(f"dtype {a.dtype}: PLY has no such type", attribute=f"extras[{name!r}]")
@@ -226,20 +230,24 @@ def _columns(splats: Splats) -> tuple[list[tuple[str, str]], dict[str, np.ndarra
     core = ["x", "y", "z"] + list(NORMALS) + ["f_dc_0", "f_dc_1", "f_dc_2"] + rest + list(REQUIRED[6:])
     for name in extra_cols:
         if name in core or not name or any(ch.isspace() for ch in name) or not name.isascii():
-            raise FormatError("clashes with a core 3DGS property or is not a valid PLY property name "
-                              "(ASCII, no spaces)", attribute=f"extras[{name!r}]")
+            raise FormatError(
+                "clashes with a core 3DGS property or is not a valid PLY property name (ASCII, no spaces)",
+                attribute=f"extras[{name!r}]",
+            )
     fields = [(c, "<" + (columns[c].dtype.str[1:] if c in columns else "f4")) for c in core]
     fields += [(c, "<" + a.dtype.str[1:]) for c, a in extra_cols.items()]
     columns.update(extra_cols)
     return fields, columns, filler
 
 
-def _header_bytes(fields: list[tuple[str, str]], n: int, metadata: Metadata, encoding: str,
-                  filler: list[str]) -> bytes:
-    lines = ["ply", f"format {encoding} 1.0",
-             f"comment {TAG} frame {metadata.frame.code}",
-             f"comment {TAG} color_space {metadata.color_space}",
-             f"comment {TAG} meters_per_unit {float(metadata.meters_per_unit)!r}"]
+def _header_bytes(fields: list[tuple[str, str]], n: int, metadata: Metadata, encoding: str, filler: list[str]) -> bytes:
+    lines = [
+        "ply",
+        f"format {encoding} 1.0",
+        f"comment {TAG} frame {metadata.frame.code}",
+        f"comment {TAG} color_space {metadata.color_space}",
+        f"comment {TAG} meters_per_unit {float(metadata.meters_per_unit)!r}",
+    ]
     if metadata.name:
         lines.append(f"comment {TAG} name {json.dumps(metadata.name, ensure_ascii=True)}")
     if filler:
@@ -323,9 +331,12 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     """
     opts = PlyWriteOptions.parse(options, path=path)
     if asset.motion is not None:
-        warnings.warn(f"{path}: a single PLY holds only the canonical splats; the motion "
-                      f"({asset.motion.kind}) is not written. Save to a folder (format 'ply-sequence') "
-                      "to keep it.", stacklevel=3)
+        warnings.warn(
+            f"{path}: a single PLY holds only the canonical splats; the motion "
+            f"({asset.motion.kind}) is not written. Save to a folder (format 'ply-sequence') "
+            "to keep it.",
+            stacklevel=3,
+        )
     asset = in_ply_frame(asset.replace(motion=None), opts.frame)
     write_splats(asset.splats, stage.reserve(path), asset.metadata, ascii=opts.ascii)
 
@@ -370,8 +381,11 @@ def _summarise(props: tuple[PlyProperty, ...]) -> str:
         stem, _, num = props[i].name.rpartition("_")
         j = i
         if stem and num.isdigit():
-            while (j + 1 < len(props) and props[j + 1].name == f"{stem}_{int(num) + j + 1 - i}"
-                   and props[j + 1].dtype == props[i].dtype):
+            while (
+                j + 1 < len(props)
+                and props[j + 1].name == f"{stem}_{int(num) + j + 1 - i}"
+                and props[j + 1].dtype == props[i].dtype
+            ):
                 j += 1
         words.append(props[i].name if j == i else f"{props[i].name}..{props[j].name.rpartition('_')[2]}")
         i = j + 1
@@ -383,8 +397,10 @@ def describe(path: str | Path) -> dict[str, str]:
     """Lines for ``animus3d info``: encoding, elements, vertex properties, SH degree, comments."""
     path = Path(path)
     header = read_header(path)
-    out = {"ply encoding": f"{header.encoding} {header.version}",
-           "ply elements": ", ".join(f"{e.name} × {e.count}" for e in header.elements) or "none"}
+    out = {
+        "ply encoding": f"{header.encoding} {header.version}",
+        "ply elements": ", ".join(f"{e.name} × {e.count}" for e in header.elements) or "none",
+    }
     vertex = header.element(ELEMENT)
     if vertex is not None:
         out["ply properties"] = _summarise(vertex.properties)

@@ -279,22 +279,50 @@ def layout_errors(header: PlyHeader, path: Path) -> tuple[SplatLayout | None, li
     rest = sorted((n for n in names if n.startswith("f_rest_")), key=lambda n: (len(n), n))
     degree = F_REST_DEGREE.get(len(rest))
     if degree is None:
-        errors.append(FormatError(
-            f"{len(rest)} f_rest properties: the count must be 3·((d+1)²−1) for SH degree d in 0..3, "
-            "i.e. 0, 9, 24 or 45", path=path, element=ELEMENT, attribute="f_rest_*", value=len(rest)))
+        errors.append(
+            FormatError(
+                f"{len(rest)} f_rest properties: the count must be 3·((d+1)²−1) for SH degree d in 0..3, "
+                "i.e. 0, 9, 24 or 45",
+                path=path,
+                element=ELEMENT,
+                attribute="f_rest_*",
+                value=len(rest),
+            )
+        )
     else:
         want = f_rest_names((degree + 1) ** 2 - 1)
         if rest != want:
             gap = next(w for w in want if w not in rest)
-            errors.append(FormatError(f"f_rest properties are not numbered 0..{len(want) - 1}: {gap!r} is missing",
-                                      path=path, element=ELEMENT, attribute=gap, value=len(rest)))
+            errors.append(
+                FormatError(
+                    f"f_rest properties are not numbered 0..{len(want) - 1}: {gap!r} is missing",
+                    path=path,
+                    element=ELEMENT,
+                    attribute=gap,
+                    value=len(rest),
+                )
+            )
     for p in vertex.properties:
         if p.list_count is not None:
-            errors.append(FormatError("list properties cannot describe a splat", path=path, element=ELEMENT,
-                                      attribute=p.name, value=p.type_name))
+            errors.append(
+                FormatError(
+                    "list properties cannot describe a splat",
+                    path=path,
+                    element=ELEMENT,
+                    attribute=p.name,
+                    value=p.type_name,
+                )
+            )
         elif (p.name in REQUIRED or p.name in rest) and p.dtype not in ("f4", "f8"):
-            errors.append(FormatError(f"type {p.type_name!r}: a core 3DGS property must be float or double",
-                                      path=path, element=ELEMENT, attribute=p.name, value=p.type_name))
+            errors.append(
+                FormatError(
+                    f"type {p.type_name!r}: a core 3DGS property must be float or double",
+                    path=path,
+                    element=ELEMENT,
+                    attribute=p.name,
+                    value=p.type_name,
+                )
+            )
     if errors or degree is None:  # an unknown f_rest count is one of the errors
         return None, errors
     core = tuple([*REQUIRED[:6], *rest, *REQUIRED[6:]])
@@ -322,11 +350,16 @@ def size_errors(header: PlyHeader, path: Path, file_size: int) -> list[FormatErr
         left = max(file_size - header.body_offset - used, 0)
         if element.count * row > left:
             kind = "ASCII" if header.encoding == "ascii" else "binary"
-            return [FormatError(
-                f"the header declares {element.count} rows but the {left} bytes left in the file after the rows "
-                f"before it can hold at most {left // max(row, 1)} {kind} rows of {len(element.properties)} "
-                f"value(s); the whole body is parsed, so the count is refused before anything is allocated",
-                path=path, element=element.name, value=element.count)]
+            return [
+                FormatError(
+                    f"the header declares {element.count} rows but the {left} bytes left in the file after the rows "
+                    f"before it can hold at most {left // max(row, 1)} {kind} rows of {len(element.properties)} "
+                    f"value(s); the whole body is parsed, so the count is refused before anything is allocated",
+                    path=path,
+                    element=element.name,
+                    value=element.count,
+                )
+            ]
         used += element.count * row
     return []
 
@@ -347,10 +380,15 @@ def _vertex_size_errors(header: PlyHeader, path: Path, file_size: int) -> list[F
     if need <= held:
         return []
     if header.encoding == "ascii":
-        return [FormatError(
-            f"the header declares {vertex.count} rows but the {max(held, 0)} bytes left in the file can hold at "
-            f"most {max(held, 0) // max(row, 1)} ASCII rows of {len(vertex.properties)} values",
-            path=path, element=ELEMENT, value=vertex.count)]
+        return [
+            FormatError(
+                f"the header declares {vertex.count} rows but the {max(held, 0)} bytes left in the file can hold at "
+                f"most {max(held, 0) // max(row, 1)} ASCII rows of {len(vertex.properties)} values",
+                path=path,
+                element=ELEMENT,
+                value=vertex.count,
+            )
+        ]
     held = max(held, 0)
     r, inside = divmod(held, row) if row else (0, 0)
     offset, prop = 0, vertex.properties[0].name if vertex.properties else None
@@ -360,10 +398,16 @@ def _vertex_size_errors(header: PlyHeader, path: Path, file_size: int) -> list[F
             prop = p.name
             break
         offset += size
-    return [FormatError(
-        f"truncated: the data ends in this row; the header declares {vertex.count} rows of {row} bytes "
-        f"({need} bytes) but only {held} bytes of vertex data follow the header",
-        path=path, element=ELEMENT, index=int(r), attribute=prop)]
+    return [
+        FormatError(
+            f"truncated: the data ends in this row; the header declares {vertex.count} rows of {row} bytes "
+            f"({need} bytes) but only {held} bytes of vertex data follow the header",
+            path=path,
+            element=ELEMENT,
+            index=int(r),
+            attribute=prop,
+        )
+    ]
 
 
 def _min_row_bytes(element: PlyElementHeader, encoding: str) -> int:
@@ -374,13 +418,17 @@ def _min_row_bytes(element: PlyElementHeader, encoding: str) -> int:
 
 def unread_notes(header: PlyHeader, path: Path) -> list[FormatError]:
     """Notes on what a read leaves out: non-vertex elements, and bytes after the last row."""
-    notes = [FormatError(f"element with {e.count} rows is not splat data and is not read", path=path, element=e.name)
-             for e in header.elements if e.name != ELEMENT]
+    notes = [
+        FormatError(f"element with {e.count} rows is not splat data and is not read", path=path, element=e.name)
+        for e in header.elements
+        if e.name != ELEMENT
+    ]
     if header.encoding != "ascii" and not any(e.has_lists for e in header.elements):
         extra = path.stat().st_size - header.body_offset - sum(e.count * e.min_row_bytes() for e in header.elements)
         if extra > 0:
-            notes.append(FormatError(f"{extra} bytes follow the last row declared by the header and are not read",
-                                     path=path))
+            notes.append(
+                FormatError(f"{extra} bytes follow the last row declared by the header and are not read", path=path)
+            )
     return notes
 
 

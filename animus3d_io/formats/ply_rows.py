@@ -145,7 +145,7 @@ class Decoder:
         np.add(norm, sq[:, 2], out=norm)
         np.add(norm, sq[:, 3], out=norm)  # linalg.norm's order
         np.sqrt(norm, out=norm)
-        out = self.quats[start:start + n]
+        out = self.quats[start : start + n]
         if n and norm.min() > 0 and np.isfinite(norm.max()):
             for j in range(4):
                 np.divide(q[:, j], norm, out=out[:, j])
@@ -176,22 +176,40 @@ class Decoder:
         for j in np.flatnonzero(bad.any(axis=0)):
             rows = np.flatnonzero(bad[:, j])
             value = float(block[rows[0], self.core_cols[j]])
-            self._report("nonfinite", self.layout.core[j], start + int(rows[0]), value,
-                         "not finite: NaN and Inf raw values are reported, never dropped", len(rows))
+            self._report(
+                "nonfinite",
+                self.layout.core[j],
+                start + int(rows[0]),
+                value,
+                "not finite: NaN and Inf raw values are reported, never dropped",
+                len(rows),
+            )
 
     def _overflow(self, block: np.ndarray, scales: np.ndarray, start: int) -> None:
         raw = block[:, self.scale_cols]
         bad = ~np.isfinite(scales) & np.isfinite(raw)
         for j in np.flatnonzero(bad.any(axis=0)):
             rows = np.flatnonzero(bad[:, j])
-            self._report("overflow", f"scale_{j}", start + int(rows[0]), float(raw[rows[0], j]),
-                         "σ = exp(raw) overflows float32 (a raw log-scale must be below 88.7)", len(rows))
+            self._report(
+                "overflow",
+                f"scale_{j}",
+                start + int(rows[0]),
+                float(raw[rows[0], j]),
+                "σ = exp(raw) overflows float32 (a raw log-scale must be below 88.7)",
+                len(rows),
+            )
 
     def _zero_quats(self, raw_q: np.ndarray, bad: np.ndarray, start: int) -> None:
         zero = np.flatnonzero(bad & (raw_q == 0).all(axis=1))
         if len(zero):
-            self._report("zero", "rot_0..rot_3", start + int(zero[0]), [0.0, 0.0, 0.0, 0.0],
-                         "zero quaternion: no rotation can be recovered from it", len(zero))
+            self._report(
+                "zero",
+                "rot_0..rot_3",
+                start + int(zero[0]),
+                [0.0, 0.0, 0.0, 0.0],
+                "zero quaternion: no rotation can be recovered from it",
+                len(zero),
+            )
 
     def splats(self) -> Splats:
         """The decoded splats (call after every row was fed)."""
@@ -214,17 +232,23 @@ class Decoder:
             where = f" (first row {row})" if rows else ""
             parts.append(f"{sign} in {rows} row{'' if rows == 1 else 's'}{where}, read as opacity {alpha}")
         value = float("inf") if self.inf_opacity.get("+inf", (0, -1))[1] == first else float("-inf")
-        message = (f"infinite opacity logits: {'; '.join(parts)} (splat-transform writes logit(1) = +inf when "
-                   "an opacity rounds to 1; our writer writes finite logits)")
+        message = (
+            f"infinite opacity logits: {'; '.join(parts)} (splat-transform writes logit(1) = +inf when "
+            "an opacity rounds to 1; our writer writes finite logits)"
+        )
         return [FormatError(message, path=self.path, element=ELEMENT, index=first, attribute="opacity", value=value)]
 
     def problems(self) -> list[Problem]:
         """The collected findings as :class:`Problem` (``collect=True`` only), then :meth:`notes` as warnings."""
-        out = [Problem(f"{ELEMENT}.{name}", row, value, message, count=count)
-               for (_, name), (row, value, message, count) in self.findings.items()]
+        out = [
+            Problem(f"{ELEMENT}.{name}", row, value, message, count=count)
+            for (_, name), (row, value, message, count) in self.findings.items()
+        ]
         rows = sum(rows for rows, _ in self.inf_opacity.values())
-        out += [Problem(f"{ELEMENT}.{n.attribute}", n.index, n.value, n.reason, count=rows, severity="warning")
-                for n in self.notes()]
+        out += [
+            Problem(f"{ELEMENT}.{n.attribute}", n.index, n.value, n.reason, count=rows, severity="warning")
+            for n in self.notes()
+        ]
         return out
 
 
@@ -243,14 +267,15 @@ def decode(path: Path, header: PlyHeader, layout: SplatLayout, collect: bool) ->
                 size = n * row_dtype.itemsize
                 got = fh.readinto(view[:size])
                 if got != size:  # the file shrank after the size check
-                    raise FormatError("truncated while reading", path=path, element=ELEMENT, index=start + got //
-                                      row_dtype.itemsize)
+                    raise FormatError(
+                        "truncated while reading", path=path, element=ELEMENT, index=start + got // row_dtype.itemsize
+                    )
                 decoder.feed(start, buf[:size].view(row_dtype))
         return decoder
     data = plyfile_vertices(path, header)
     decoder = Decoder(layout, data.dtype, len(data), path, collect)
     for start in range(0, len(data), decoder.rows):
-        decoder.feed(start, data[start:start + decoder.rows])
+        decoder.feed(start, data[start : start + decoder.rows])
     return decoder
 
 
@@ -265,8 +290,13 @@ def non_ascii_error(path: Path, header: PlyHeader) -> FormatError:
             element = e.name
             break
         index -= e.count
-    return FormatError(f"byte {int(body[at]):#04x} at offset {header.body_offset + at} is not ASCII; an ASCII PLY "
-                       "body holds only ASCII numbers", path=path, element=element, index=index)
+    return FormatError(
+        f"byte {int(body[at]):#04x} at offset {header.body_offset + at} is not ASCII; an ASCII PLY "
+        "body holds only ASCII numbers",
+        path=path,
+        element=element,
+        index=index,
+    )
 
 
 def plyfile_vertices(path: Path, header: PlyHeader) -> np.ndarray:
@@ -278,8 +308,13 @@ def plyfile_vertices(path: Path, header: PlyHeader) -> np.ndarray:
     except UnicodeDecodeError:  # an ASCII body with a non-ASCII byte: plyfile cannot say where
         raise non_ascii_error(path, header) from None
     except PlyElementParseError as exc:
-        raise FormatError(exc.message, path=path, element=exc.element.name if exc.element else None,
-                          index=exc.row, attribute=exc.prop.name if exc.prop else None) from None
+        raise FormatError(
+            exc.message,
+            path=path,
+            element=exc.element.name if exc.element else None,
+            index=exc.row,
+            attribute=exc.prop.name if exc.prop else None,
+        ) from None
     except PlyHeaderParseError as exc:
         raise FormatError(f"header: {exc.message}", path=path, value=exc.line) from None
     return np.ascontiguousarray(data)
@@ -312,9 +347,16 @@ class Encoder:
     def _plan_staging(self) -> None:
         """Segments of the staging buffer, and the flat index that interleaves them into rows."""
         rows, k3 = self.rows, self.sh_src.size
-        extras = [name for name, _ in self.fields[14 + k3:]]
-        groups = [("means", 3), *[(n, 1) for n in NORMALS if n in self.columns], ("sh", k3),
-                  ("opacity", 1), ("scales", 3), ("quats", 4), *[(n, 1) for n in extras]]
+        extras = [name for name, _ in self.fields[14 + k3 :]]
+        groups = [
+            ("means", 3),
+            *[(n, 1) for n in NORMALS if n in self.columns],
+            ("sh", k3),
+            ("opacity", 1),
+            ("scales", 3),
+            ("quats", 4),
+            *[(n, 1) for n in extras],
+        ]
         self.segments: list[tuple[str, int, int]] = []  # (group, offset, width); rows × width each
         offset = 0
         for name, width in groups:
@@ -373,7 +415,7 @@ class Encoder:
         """Rows i..j, every property float32, into ``out`` (``[j-i, C]``)."""
         n = j - i
         for name, off, width in self.segments:
-            self._fill(name, i, j, self.staging[off:off + n * width].reshape(n, width))
+            self._fill(name, i, j, self.staging[off : off + n * width].reshape(n, width))
         np.take(self.staging, self.flat[: n * self.width], out=out.reshape(-1), mode="clip")
 
     def core_block(self, i: int, j: int, out: np.ndarray) -> None:
@@ -385,10 +427,10 @@ class Encoder:
             out[:, 3 + c] = self.columns[name][i:j] if name in self.columns else 0.0
         tmp = self.sh_tmp[:n]
         np.take(s.sh[i:j].reshape(-1), self.flat[: n * k3], out=tmp.reshape(-1), mode="clip")
-        out[:, 6:6 + k3] = tmp
+        out[:, 6 : 6 + k3] = tmp
         out[:, 6 + k3] = logit(s.opacities[i:j])
-        out[:, 7 + k3:10 + k3] = log_scale(s.scales[i:j])
-        out[:, 10 + k3:14 + k3] = s.quats[i:j]
+        out[:, 7 + k3 : 10 + k3] = log_scale(s.scales[i:j])
+        out[:, 10 + k3 : 14 + k3] = s.quats[i:j]
 
     def chunks(self) -> Iterator[np.ndarray]:
         """Yield ``[n]`` structured (or ``[n, C]`` float32) chunks of encoded rows."""

@@ -76,21 +76,31 @@ def check_manifest(data: Any, manifest: Path) -> None:
     frames = data["frames"]
     for k in range(1, len(frames)):
         if not frames[k]["time"] > frames[k - 1]["time"]:
-            raise FormatError(f"at JSON pointer '/frames/{k}/time': frame times must be strictly increasing "
-                              f"(frame {k - 1} is at {frames[k - 1]['time']})", path=manifest,
-                              value=frames[k]["time"])
+            raise FormatError(
+                f"at JSON pointer '/frames/{k}/time': frame times must be strictly increasing "
+                f"(frame {k - 1} is at {frames[k - 1]['time']})",
+                path=manifest,
+                value=frames[k]["time"],
+            )
     users: dict[str, str] = {} if data.get("canonical") is None else {data["canonical"]: "the canonical"}
     for k, entry in enumerate(frames):
         if entry["file"] in users:
-            raise FormatError(f"at JSON pointer '/frames/{k}/file': the file is already used by {users[entry['file']]}",
-                              path=manifest, value=entry["file"])
+            raise FormatError(
+                f"at JSON pointer '/frames/{k}/file': the file is already used by {users[entry['file']]}",
+                path=manifest,
+                value=entry["file"],
+            )
         users[entry["file"]] = f"frame {k}"
 
 
 def _template(folder: Path) -> str:
     plys = sorted(p.name for p in folder.glob("*.ply"))[:4] or ["frame_0000.ply", "frame_0001.ply"]
     example = {
-        "format": FORMAT_ID, "version": 1, "name": folder.name, "fps": 24.0, "frame": "RDF",
+        "format": FORMAT_ID,
+        "version": 1,
+        "name": folder.name,
+        "fps": 24.0,
+        "frame": "RDF",
         "color_space": "srgb_rec709_display",
         "frames": [{"file": name, "time": round(k / 24.0, 6)} for k, name in enumerate(plys)],
     }
@@ -114,7 +124,9 @@ def _locate(path: Path) -> tuple[Path, Path]:
             raise FormatError(
                 f"no {MANIFEST} in this folder ({plys} .ply files found). A PLY sequence needs a manifest that "
                 f"lists its frames and their times; write {manifest} like this (its JSON Schema ships with "
-                f"the package: animus3d_io/schemas/{SCHEMA_NAME}):\n{_template(path)}", path=path)
+                f"the package: animus3d_io/schemas/{SCHEMA_NAME}):\n{_template(path)}",
+                path=path,
+            )
         return path, manifest
     return path.parent, path
 
@@ -144,14 +156,20 @@ def _inside(folder: Path, name: str, manifest: Path, pointer: str, what: str) ->
     try:
         real, home, present = target.resolve(), folder.resolve(), target.is_file()
     except OSError as exc:  # ENAMETOOLONG, ELOOP …: the name cannot be a file of this folder
-        raise FormatError(f"at JSON pointer {pointer!r}: {what}: not a usable file name ({exc.strerror})",
-                          path=manifest, value=name) from None
+        raise FormatError(
+            f"at JSON pointer {pointer!r}: {what}: not a usable file name ({exc.strerror})", path=manifest, value=name
+        ) from None
     if not present:
-        raise FormatError(f"at JSON pointer {pointer!r}: {what} is missing: no such file in {folder}",
-                          path=manifest, value=name)
+        raise FormatError(
+            f"at JSON pointer {pointer!r}: {what} is missing: no such file in {folder}", path=manifest, value=name
+        )
     if not real.is_relative_to(home):
-        raise FormatError(f"at JSON pointer {pointer!r}: {what} is a link to a file outside the sequence folder; "
-                          "every file of a sequence must lie in its folder", path=manifest, value=name)
+        raise FormatError(
+            f"at JSON pointer {pointer!r}: {what} is a link to a file outside the sequence folder; "
+            "every file of a sequence must lie in its folder",
+            path=manifest,
+            value=name,
+        )
     return target
 
 
@@ -164,9 +182,12 @@ def _check_files(folder: Path, manifest: Path, data: dict[str, Any]) -> None:
     listed = {e["file"] for e in data["frames"]} | {canonical}
     extra = sorted(p.name for p in folder.iterdir() if _FRAME_FILE.match(p.name) and p.name not in listed)
     if extra:
-        raise FormatError(f"{len(extra)} frame file(s) in the folder are not listed in 'frames' ({', '.join(extra[:5])}"
-                          f"{' …' if len(extra) > 5 else ''}): add them to the manifest or remove them",
-                          path=manifest, value=extra[0])
+        raise FormatError(
+            f"{len(extra)} frame file(s) in the folder are not listed in 'frames' ({', '.join(extra[:5])}"
+            f"{' …' if len(extra) > 5 else ''}): add them to the manifest or remove them",
+            path=manifest,
+            value=extra[0],
+        )
 
 
 def _first_diff(a: np.ndarray, b: np.ndarray) -> int:
@@ -186,23 +207,33 @@ def _static_check(k: int, path: Path, frame: Splats, canon: Splats, varying: str
         name = f"f_dc_{c}" if kk == 0 else f"f_rest_{c * rest + kk - 1}"
         what = (name, row, f"colour (SH) differs from the canonical's {float(canon.sh[row, kk, c])!r}")
     elif set(frame.extras) != set(canon.extras):
-        what = ("extras", None, f"extra properties {sorted(frame.extras)} differ from the canonical's "
-                f"{sorted(canon.extras)}")
+        what = (
+            "extras",
+            None,
+            f"extra properties {sorted(frame.extras)} differ from the canonical's {sorted(canon.extras)}",
+        )
     else:
         for name in canon.extras:
             a, b = frame.extras[name], canon.extras[name]
             if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
-                what = (name, _first_diff(a, b) if a.shape == b.shape else None,
-                        "extra property differs from the canonical's")
+                what = (
+                    name,
+                    _first_diff(a, b) if a.shape == b.shape else None,
+                    "extra property differs from the canonical's",
+                )
                 break
     if what is None:
         return
     attribute, index, message = what
-    message = (f"frame {k}: {message}; per-frame motion can change positions, rotations, scales and "
-               "opacities only")
+    message = f"frame {k}: {message}; per-frame motion can change positions, rotations, scales and opacities only"
     if varying == "error":
-        raise FormatError(message + " (read with varying='canonical' to keep the canonical's values)",
-                          path=path, element=ply.ELEMENT, index=index, attribute=attribute)
+        raise FormatError(
+            message + " (read with varying='canonical' to keep the canonical's values)",
+            path=path,
+            element=ply.ELEMENT,
+            index=index,
+            attribute=attribute,
+        )
     warnings.warn(f"{path}: {message}; the canonical's values are kept", stacklevel=4)
 
 
@@ -241,9 +272,13 @@ def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None,
         frame_path = folder / entry["file"]
         splats, _ = ply.read_splats(frame_path)
         if splats.count != n:
-            raise FormatError(f"frame {k} has {splats.count} splats but the canonical {canon_path.name} has {n}; "
-                              "every frame must hold the same splats in the same order",
-                              path=frame_path, element=ply.ELEMENT, value=splats.count)
+            raise FormatError(
+                f"frame {k} has {splats.count} splats but the canonical {canon_path.name} has {n}; "
+                "every frame must hold the same splats in the same order",
+                path=frame_path,
+                element=ply.ELEMENT,
+                value=splats.count,
+            )
         _static_check(k, frame_path, splats, canon, varying)
         frames.append(splats)
     motion = _baked(frames, canon, entries) if frames else None
@@ -286,8 +321,13 @@ def _baked(frames: list[Splats], canon: Splats, entries: list[dict[str, Any]]) -
             return None
         return np.stack([getattr(f, name) for f in frames])
 
-    return BakedMotion(times=np.array([e["time"] for e in entries], np.float64), offsets=offsets,
-                       quats=changing("quats"), scales=changing("scales"), opacities=changing("opacities"))
+    return BakedMotion(
+        times=np.array([e["time"] for e in entries], np.float64),
+        offsets=offsets,
+        quats=changing("quats"),
+        scales=changing("scales"),
+        opacities=changing("opacities"),
+    )
 
 
 def _metadata(data: dict[str, Any], folder: Path, frame: Any) -> Metadata:
@@ -295,10 +335,14 @@ def _metadata(data: dict[str, Any], folder: Path, frame: Any) -> Metadata:
     provenance.update(**source_record(folder, folder / MANIFEST), format="ply-sequence")
     tr = data.get("time_range")
     md = Metadata(
-        name=data.get("name", folder.name), fps=data["fps"], time_range=None if tr is None else tuple(tr),
+        name=data.get("name", folder.name),
+        fps=data["fps"],
+        time_range=None if tr is None else tuple(tr),
         frame=as_frame(frame if frame is not None else data.get("frame", "RDF")),
         meters_per_unit=data.get("meters_per_unit", 1.0),
-        color_space=data.get("color_space", "srgb_rec709_display"), provenance=provenance)
+        color_space=data.get("color_space", "srgb_rec709_display"),
+        provenance=provenance,
+    )
     return check_metadata(md, path=folder / MANIFEST, attribute="manifest")
 
 
@@ -308,12 +352,16 @@ def _refuse_foreign_folder(path: Path) -> None:
         return
     if not path.is_dir():
         raise FormatError("exists and is not a folder; a PLY sequence is written as a folder", path=path)
-    foreign = sorted(p.name for p in path.iterdir()
-                     if p.name not in (MANIFEST, CANONICAL) and not _FRAME_FILE.match(p.name))
+    foreign = sorted(
+        p.name for p in path.iterdir() if p.name not in (MANIFEST, CANONICAL) and not _FRAME_FILE.match(p.name)
+    )
     if foreign:
-        raise FormatError(f"the folder holds files that are not part of a PLY sequence ({', '.join(foreign[:5])}"
-                          f"{' …' if len(foreign) > 5 else ''}); saving would replace the whole folder, so "
-                          "choose a new or empty folder", path=path)
+        raise FormatError(
+            f"the folder holds files that are not part of a PLY sequence ({', '.join(foreign[:5])}"
+            f"{' …' if len(foreign) > 5 else ''}); saving would replace the whole folder, so "
+            "choose a new or empty folder",
+            path=path,
+        )
 
 
 def _fps(metadata: Metadata, times: np.ndarray) -> float | None:
@@ -355,14 +403,23 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     fps = _fps(asset.metadata, times)
     if baked is not None and asset.motion is not None and not isinstance(asset.motion, BakedMotion):
         rate = f"{fps:g} fps" if fps else "irregular times"
-        warnings.warn(f"{path}: the {asset.motion.kind!r} motion was baked to {baked.num_frames} frames "
-                      f"({rate}) for the PLY sequence; the motion itself "
-                      "is not stored", stacklevel=3)
+        warnings.warn(
+            f"{path}: the {asset.motion.kind!r} motion was baked to {baked.num_frames} frames "
+            f"({rate}) for the PLY sequence; the motion itself "
+            "is not stored",
+            stacklevel=3,
+        )
     asset = ply.in_ply_frame(asset.replace(motion=baked), opts.frame)  # baked first: a baked motion turns exactly
     baked, md = asset.baked_motion(), asset.metadata  # the baked frames, turned (baked_motion() returns them as is)
     manifest: dict[str, Any] = {
-        "format": FORMAT_ID, "version": 1, "name": md.name, "fps": fps, "frame": md.frame.code,
-        "color_space": md.color_space, "meters_per_unit": float(md.meters_per_unit), "canonical": CANONICAL,
+        "format": FORMAT_ID,
+        "version": 1,
+        "name": md.name,
+        "fps": fps,
+        "frame": md.frame.code,
+        "color_space": md.color_space,
+        "meters_per_unit": float(md.meters_per_unit),
+        "canonical": CANONICAL,
         "frames": [{"file": f"frame_{k:04d}.ply", "time": float(t)} for k, t in enumerate(times)],
     }
     if md.time_range is not None:
@@ -372,8 +429,10 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     try:
         text = json.dumps(manifest, indent=2, allow_nan=False)
     except (TypeError, ValueError) as exc:
-        raise FormatError(f"the manifest cannot be written as JSON ({exc}); metadata.provenance must hold "
-                          "JSON values only", path=path / MANIFEST) from None
+        raise FormatError(
+            f"the manifest cannot be written as JSON ({exc}); metadata.provenance must hold JSON values only",
+            path=path / MANIFEST,
+        ) from None
     check_manifest(json.loads(text), path / MANIFEST)
     tmp = stage.reserve(path, directory=True)
     ply.write_splats(asset.splats, tmp / CANONICAL, md, ascii=ascii)

@@ -210,9 +210,11 @@ def _check_usda(fh: BinaryIO, start: int, size: int, where: _Where) -> None:
     _, at = usda_nesting(text)
     if at >= 0:
         line = text.count(b"\n", 0, at) + 1
-        raise where.error(f"line {line}: brackets ({{, ( or [) nest deeper than {MAX_USDA_NESTING} levels; "
-                          "OpenUSD's usda parser recurses once per level and crashes on such files, so the file "
-                          "is not opened")
+        raise where.error(
+            f"line {line}: brackets ({{, ( or [) nest deeper than {MAX_USDA_NESTING} levels; "
+            "OpenUSD's usda parser recurses once per level and crashes on such files, so the file "
+            "is not opened"
+        )
 
 
 # --------------------------------------------------------------------------------------- crate
@@ -226,15 +228,19 @@ def _check_crate(fh: BinaryIO, start: int, size: int, where: _Where) -> None:
     if ident != CRATE_MAGIC:
         raise where.error("not a usdc crate (no PXR-USDC magic)", header)
     if major != 0 or minor > CRATE_MAX_MINOR:
-        raise where.error(f"crate version {major}.{minor}.{patch}: not a version OpenUSD writes", header,
-                          f"{major}.{minor}.{patch}")
+        raise where.error(
+            f"crate version {major}.{minor}.{patch}: not a version OpenUSD writes", header, f"{major}.{minor}.{patch}"
+        )
     if not _BOOT_SIZE <= toc <= size - 8:
         raise where.error(f"the table of contents is at byte {toc}, outside the {size}-byte crate", header, toc)
     fh.seek(start + toc)
     (count,) = struct.unpack("<Q", fh.read(8))
     if count > MAX_SECTIONS or toc + 8 + count * _SECTION.size > size:
-        raise where.error(f"{count} sections listed; a crate lists at most {MAX_SECTIONS}, and their entries must "
-                          "fit in the file", contents, count)
+        raise where.error(
+            f"{count} sections listed; a crate lists at most {MAX_SECTIONS}, and their entries must fit in the file",
+            contents,
+            count,
+        )
     sections: dict[str, tuple[int, int]] = {}
     for i in range(count):
         raw, begin, length = _SECTION.unpack(fh.read(_SECTION.size))
@@ -242,8 +248,9 @@ def _check_crate(fh: BinaryIO, start: int, size: int, where: _Where) -> None:
         if name in sections:
             raise where.error(f"section {i}: {name!r} is listed twice", contents, name)
         if begin < _BOOT_SIZE or length < 0 or begin + length > size:
-            raise where.error(f"section {name!r}: bytes {begin}..{begin + length} lie outside the {size}-byte crate",
-                              contents, length)
+            raise where.error(
+                f"section {name!r}: bytes {begin}..{begin + length} lie outside the {size}-byte crate", contents, length
+            )
         sections[name] = (begin, length)
     compressed = (major, minor) >= (0, 4)
     for name, (begin, length) in sections.items():
@@ -268,8 +275,11 @@ def _section_problem(name: str, words: tuple[int, ...], length: int, compressed:
                 return None if count == 0 else (f"{length} bytes, too short for {count} tokens", count)
             raw_bytes, packed = words[1], words[2]
             if packed > length - 24 or raw_bytes > packed * 255 + 16 or count > raw_bytes:
-                return (f"{count} tokens in {raw_bytes} bytes compressed to {packed}: more than the section's "
-                        f"{length} bytes can hold", count)
+                return (
+                    f"{count} tokens in {raw_bytes} bytes compressed to {packed}: more than the section's "
+                    f"{length} bytes can hold",
+                    count,
+                )
             return None
         held = words[1] if len(words) > 1 else 0
         if held > length - 16 or count > held:

@@ -42,6 +42,7 @@ MAX_METERS_PER_UNIT = 1e6
 MAX_SECONDS = 1e9
 """Largest magnitude of a time in seconds (about 32 years)."""
 
+
 def _bad_rows(values: np.ndarray, kind: str) -> np.ndarray:
     """``[N]`` True where a row fails ``kind`` (the exact, slower pass)."""
     rows = values.reshape(values.shape[0], -1)
@@ -71,8 +72,9 @@ def _passes(values: np.ndarray, kind: str) -> bool:
     return True
 
 
-def check_values(values: np.ndarray, kind: str, *, path: str | Path | None, element: str | None, attribute: str,
-                 at: str = "") -> None:
+def check_values(
+    values: np.ndarray, kind: str, *, path: str | Path | None, element: str | None, attribute: str, at: str = ""
+) -> None:
     """Refuse ``values`` (``[N, …]``, one row per splat) unless every row passes ``kind``.
 
     Args:
@@ -96,13 +98,19 @@ def check_values(values: np.ndarray, kind: str, *, path: str | Path | None, elem
     value = values[row]
     where = f"at {at}: " if at else ""
     count = int(bad.sum())
-    raise FormatError(f"{where}{MESSAGES[kind]} ({count} splat{'' if count == 1 else 's'} in all)", path=path,
-                      element=element, index=row, attribute=attribute,
-                      value=value.tolist() if value.ndim else float(value))
+    raise FormatError(
+        f"{where}{MESSAGES[kind]} ({count} splat{'' if count == 1 else 's'} in all)",
+        path=path,
+        element=element,
+        index=row,
+        attribute=attribute,
+        value=value.tolist() if value.ndim else float(value),
+    )
 
 
-def unit_quats(wxyz: np.ndarray, *, path: str | Path | None, element: str | None, attribute: str,
-               at: str = "") -> np.ndarray:
+def unit_quats(
+    wxyz: np.ndarray, *, path: str | Path | None, element: str | None, attribute: str, at: str = ""
+) -> np.ndarray:
     """``[N, 4]`` float32 quaternions that :func:`animus3d_io.validate` accepts as unit.
 
     Those within :data:`~animus3d_io.validate.QUAT_NORM_TOLERANCE` of unit length (half floats
@@ -125,8 +133,9 @@ def unit_quats(wxyz: np.ndarray, *, path: str | Path | None, element: str | None
     return out
 
 
-def check_metadata(md: Metadata, *, path: str | Path | None, element: str | None = None,
-                   attribute: str = "metadata") -> Metadata:
+def check_metadata(
+    md: Metadata, *, path: str | Path | None, element: str | None = None, attribute: str = "metadata"
+) -> Metadata:
     """``md`` when its fps, time range, units and colour space are valid (what :func:`animus3d_io.validate` asks).
 
     Raises:
@@ -135,14 +144,23 @@ def check_metadata(md: Metadata, *, path: str | Path | None, element: str | None
     tr = md.time_range
     problems = [
         ("fps", md.fps, md.fps is None or 0 < md.fps <= MAX_FPS, f"must be a number in (0, {MAX_FPS:g}]"),
-        ("meters_per_unit", md.meters_per_unit, 0 < md.meters_per_unit <= MAX_METERS_PER_UNIT,
-         f"must be a number in (0, {MAX_METERS_PER_UNIT:g}]"),
-        ("time_range", None if tr is None else list(tr),
-         tr is None or (-MAX_SECONDS <= tr[0] <= tr[1] <= MAX_SECONDS), "must be two times in seconds, start ≤ end"),
+        (
+            "meters_per_unit",
+            md.meters_per_unit,
+            0 < md.meters_per_unit <= MAX_METERS_PER_UNIT,
+            f"must be a number in (0, {MAX_METERS_PER_UNIT:g}]",
+        ),
+        (
+            "time_range",
+            None if tr is None else list(tr),
+            tr is None or (-MAX_SECONDS <= tr[0] <= tr[1] <= MAX_SECONDS),
+            "must be two times in seconds, start ≤ end",
+        ),
         ("color_space", md.color_space, md.color_space in COLOR_SPACES, f"must be one of {list(COLOR_SPACES)}"),
     ]
     for name, value, ok, message in problems:
         if not ok:
-            raise FormatError(message, path=path, element=element, attribute=f"{attribute}.{name}", value=value,
-                              has_value=True)
+            raise FormatError(
+                message, path=path, element=element, attribute=f"{attribute}.{name}", value=value, has_value=True
+            )
     return md

@@ -47,8 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--adapter",
         type=Path,
         default=None,
-        help="modelscope: reuse a static adapter (<run>/static_adapter.safetensors of an earlier run); "
-        "skips stage 1",
+        help="modelscope: reuse a static adapter (<run>/static_adapter.safetensors of an earlier run); skips stage 1",
     )
     parser.add_argument(
         "--motion",

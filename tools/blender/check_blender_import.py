@@ -118,12 +118,14 @@ def _action_curves(id_data: Any) -> list[dict[str, Any]]:
     curves = []
     for fc in _fcurves(anim):
         keys = list(fc.keyframe_points)
-        curves.append({
-            "data_path": fc.data_path,
-            "index": fc.array_index,
-            "key_frames": [round(k.co[0], 6) for k in keys],
-            "interpolation": sorted({k.interpolation for k in keys}),
-        })
+        curves.append(
+            {
+                "data_path": fc.data_path,
+                "index": fc.array_index,
+                "key_frames": [round(k.co[0], 6) for k in keys],
+                "interpolation": sorted({k.interpolation for k in keys}),
+            }
+        )
     return curves
 
 
@@ -194,8 +196,13 @@ def point_attribute(obj: Any, depsgraph: Any, names: tuple[str, ...]) -> np.ndar
         attr = attrs.get(name)
         if attr is None or attr.domain != "POINT":
             continue
-        prop, width = {"FLOAT": ("value", 1), "FLOAT_COLOR": ("color", 4), "BYTE_COLOR": ("color", 4),
-                       "FLOAT_VECTOR": ("vector", 3), "FLOAT4": ("vector", 4)}.get(attr.data_type, (None, 0))
+        prop, width = {
+            "FLOAT": ("value", 1),
+            "FLOAT_COLOR": ("color", 4),
+            "BYTE_COLOR": ("color", 4),
+            "FLOAT_VECTOR": ("vector", 3),
+            "FLOAT4": ("vector", 4),
+        }.get(attr.data_type, (None, 0))
         if prop is None:
             continue
         out = np.empty(len(attr.data) * width, np.float32)
@@ -250,8 +257,11 @@ def compare_attributes(expect: dict[str, np.ndarray], shown: list[Any]) -> dict[
     current frame. Blender 5.3 splats keep σ in ``scale`` and (DC, α) in ``radiance:base``."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
     out: dict[str, Any] = {}
-    checks = (("colors", ("displayColor", "Color", "Col", "COLOR_0"), 0, 3), ("radii", ("radius",), 0, 1),
-              ("opacities", ("displayOpacity", "radiance:base"), None, 1))
+    checks = (
+        ("colors", ("displayColor", "Color", "Col", "COLOR_0"), 0, 3),
+        ("radii", ("radius",), 0, 1),
+        ("opacities", ("displayOpacity", "radiance:base"), None, 1),
+    )
     for key, attr_names, first, cols in checks:
         if key not in expect:
             continue
@@ -261,7 +271,7 @@ def compare_attributes(expect: dict[str, np.ndarray], shown: list[Any]) -> dict[
             out[f"{key}_problem"] = f"no point attribute named {' or '.join(attr_names)} on {[o.name for o in shown]}"
             continue
         # opacity: the last component (displayOpacity has one, radiance:base is DC then α)
-        got = np.concatenate([v[:, -1:] if first is None else v[:, first:first + cols] for v in values])
+        got = np.concatenate([v[:, -1:] if first is None else v[:, first : first + cols] for v in values])
         want = np.asarray(expect[key], np.float64).reshape(-1, cols)
         if got.shape != want.shape:
             out[f"{key}_max_abs_error"] = None
@@ -277,9 +287,14 @@ def quat_matrices(q: np.ndarray) -> np.ndarray:
     """``[N, 3, 3]`` rotation matrices of ``[N, 4]`` w, x, y, z quaternions (normalised first)."""
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        1,
+    )
 
 
 def covariances(quats: np.ndarray, scales: np.ndarray, matrix: np.ndarray | None = None) -> np.ndarray:
@@ -298,19 +313,24 @@ def compare_covariances(expect: dict[str, np.ndarray], shown: list[Any], depsgra
         rot = point_attribute_raw(obj, depsgraph, "rotation", "QUATERNION", "value", 4)
         scale = point_attribute(obj, depsgraph, ("scale",))
         if rot is None or scale is None:
-            return {"covariances_max_rel_error": None,
-                    "covariances_problem": f"no rotation and scale point attributes on {obj.name}"}
+            return {
+                "covariances_max_rel_error": None,
+                "covariances_problem": f"no rotation and scale point attributes on {obj.name}",
+            }
         chunks.append(covariances(rot, scale, np.array(obj.evaluated_get(depsgraph).matrix_world, np.float64)[:3, :3]))
     want = covariances(expect["quats"], expect["scales"])
     got = np.concatenate(chunks) if chunks else np.zeros((0, 3, 3))
     if got.shape != want.shape:
-        return {"covariances_max_rel_error": None,
-                "covariances_problem": f"{got.shape[0]} splats, expected {want.shape[0]}"}
+        return {
+            "covariances_max_rel_error": None,
+            "covariances_problem": f"{got.shape[0]} splats, expected {want.shape[0]}",
+        }
     return {"covariances_max_rel_error": float(np.abs(got - want).max() / np.abs(want).max()) if got.size else 0.0}
 
 
-def point_attribute_raw(obj: Any, depsgraph: Any, name: str, data_type: str, prop: str,
-                        width: int) -> np.ndarray | None:
+def point_attribute_raw(
+    obj: Any, depsgraph: Any, name: str, data_type: str, prop: str, width: int
+) -> np.ndarray | None:
     """``[M, width]`` float64 values of the evaluated point cloud's attribute ``name`` of ``data_type``."""
     if obj.type != "POINTCLOUD":
         return None
@@ -335,8 +355,13 @@ def compare(expect: dict[str, np.ndarray], objects: list[Any], is_usd: bool) -> 
     for k, t in enumerate(times):
         f = t * tcps if is_usd else t * scene_fps
         names, pts = displayed_points(objects, f)
-        entry: dict[str, Any] = {"frame": k, "time": float(t), "blender_frame": round(float(f), 9),
-                                 "displayed": names, "count": int(pts.shape[0])}
+        entry: dict[str, Any] = {
+            "frame": k,
+            "time": float(t),
+            "blender_frame": round(float(f), 9),
+            "displayed": names,
+            "count": int(pts.shape[0]),
+        }
         if pts.shape == positions[k].shape:
             err = np.abs(pts - positions[k])
             entry["max_abs_error"] = float(err.max()) if err.size else 0.0
@@ -391,12 +416,17 @@ def render_coverage(path: Path, objects: list[Any], frame: float, out_dir: Path)
     image = bpy.data.images.load(scene.render.filepath)
     alpha = np.array(image.pixels[:], np.float32).reshape(-1, 4)[:, 3]
     bpy.data.objects.remove(cam)
-    return {"frame": frame, "image": scene.render.filepath, "displayed": names,
-            "covered_fraction": round(float((alpha > 0.01).mean()), 6)}
+    return {
+        "frame": frame,
+        "image": scene.render.filepath,
+        "displayed": names,
+        "covered_fraction": round(float((alpha > 0.01).mean()), 6),
+    }
 
 
-def check_file(path: Path, expect_path: Path | None, frames_arg: str | None, dump_dir: Path | None,
-               render_dir: Path | None = None) -> dict[str, Any]:
+def check_file(
+    path: Path, expect_path: Path | None, frames_arg: str | None, dump_dir: Path | None, render_dir: Path | None = None
+) -> dict[str, Any]:
     """Import one file into an empty scene and describe the result (see the module docstring)."""
     log: list[str] = []
     with captured_output(log):
@@ -421,8 +451,11 @@ def check_file(path: Path, expect_path: Path | None, frames_arg: str | None, dum
         "import_seconds": round(seconds, 3),
         "log": log,
         "warnings": [line for line in log if any(w in line.lower() for w in ("warn", "error", "unsupported", "skipp"))],
-        "scene": {"fps": scene.render.fps / scene.render.fps_base, "frame_start": scene.frame_start,
-                  "frame_end": scene.frame_end},
+        "scene": {
+            "fps": scene.render.fps / scene.render.fps_base,
+            "frame_start": scene.frame_start,
+            "frame_end": scene.frame_end,
+        },
         "objects": [describe_object(o) for o in objects],
     }
     is_usd = report["importer"] == "usd"
@@ -435,10 +468,16 @@ def check_file(path: Path, expect_path: Path | None, frames_arg: str | None, dum
     dumped: dict[str, np.ndarray] = {}
     eval_log: list[str] = []
     with captured_output(eval_log):
-        for f in (range(rng[0], rng[1] + 1) if rng else [scene.frame_current]):
+        for f in range(rng[0], rng[1] + 1) if rng else [scene.frame_current]:
             names, pts = displayed_points(objects, float(f))
-            sampled.append({"blender_frame": f, "displayed": names, "count": int(pts.shape[0]),
-                            "centroid": [round(float(c), 6) for c in pts.mean(axis=0)] if len(pts) else None})
+            sampled.append(
+                {
+                    "blender_frame": f,
+                    "displayed": names,
+                    "count": int(pts.shape[0]),
+                    "centroid": [round(float(c), 6) for c in pts.mean(axis=0)] if len(pts) else None,
+                }
+            )
             dumped[f"p{f}"] = pts
         centroids = [tuple(s["centroid"] or ()) for s in sampled]
         report["sampled_frames"] = sampled
@@ -452,8 +491,9 @@ def check_file(path: Path, expect_path: Path | None, frames_arg: str | None, dum
     report["evaluation_log"] = eval_log
     if dump_dir is not None:
         dump_dir.mkdir(parents=True, exist_ok=True)
-        np.savez(dump_dir / f"{path.name}.blender.npz", frames=np.array([s["blender_frame"] for s in sampled]),
-                 **dumped)
+        np.savez(
+            dump_dir / f"{path.name}.blender.npz", frames=np.array([s["blender_frame"] for s in sampled]), **dumped
+        )
     return report
 
 
@@ -464,12 +504,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--expect", type=Path, help="npz with times, positions (Blender world frame) and fps")
     parser.add_argument("--frames", help="integer frame range A:B to sample (default: the animated range)")
     parser.add_argument("--dump-dir", type=Path, help="write the sampled world positions here")
-    parser.add_argument("--render", type=Path, metavar="DIR",
-                        help="also render the first sampled frame with Cycles into DIR and report pixel coverage")
+    parser.add_argument(
+        "--render",
+        type=Path,
+        metavar="DIR",
+        help="also render the first sampled frame with Cycles into DIR and report pixel coverage",
+    )
     args = parser.parse_args(argv)
     reports = [check_file(p.resolve(), args.expect, args.frames, args.dump_dir, args.render) for p in args.files]
-    print(json.dumps({"blender": bpy.app.version_string, "python": sys.version.split()[0], "files": reports},
-                     indent=1))
+    print(json.dumps({"blender": bpy.app.version_string, "python": sys.version.split()[0], "files": reports}, indent=1))
     return 0
 
 

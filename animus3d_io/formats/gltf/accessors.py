@@ -25,8 +25,14 @@ COMPONENT_DTYPES: dict[int, np.dtype] = {
     5125: np.dtype("<u4"),
     5126: np.dtype("<f4"),
 }
-COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
-                   5125: "UNSIGNED_INT", 5126: "FLOAT"}
+COMPONENT_NAMES = {
+    5120: "BYTE",
+    5121: "UNSIGNED_BYTE",
+    5122: "SHORT",
+    5123: "UNSIGNED_SHORT",
+    5125: "UNSIGNED_INT",
+    5126: "FLOAT",
+}
 TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 NORMALIZED_DIVISORS = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 MIN_VERTEX_BYTES = 4
@@ -68,8 +74,9 @@ class AccessorReader:
         """Most elements an accessor without a bufferView may declare (see the module docstring)."""
 
     def _err(self, element: str, message: str, value: Any = None, attribute: str | None = None) -> FormatError:
-        return FormatError(message, path=self.path, element=element, attribute=attribute, value=value,
-                           has_value=value is not None)
+        return FormatError(
+            message, path=self.path, element=element, attribute=attribute, value=value, has_value=value is not None
+        )
 
     def _index(self, kind: str, index: Any) -> dict[str, Any]:
         items = self.doc.get(kind, [])
@@ -87,8 +94,7 @@ class AccessorReader:
         where = f"bufferViews[{index}]"
         b = view.get("buffer")
         if not isinstance(b, int) or not 0 <= b < len(self.buffers):
-            raise self._err(where, f"buffer index out of range (the file has {len(self.buffers)} buffers)", b,
-                            "buffer")
+            raise self._err(where, f"buffer index out of range (the file has {len(self.buffers)} buffers)", b, "buffer")
         offset = view.get("byteOffset", 0)
         length = view.get("byteLength")
         for name, v in (("byteOffset", offset), ("byteLength", length)):
@@ -119,9 +125,15 @@ class AccessorReader:
         accs = [self._index("accessors", i) for i in indices]
         first = accs[0]
         k = len(indices)
-        if any(a.get("sparse") is not None or a.get("componentType") != 5126 or a.get("type") != "VEC3"
-               or a.get("bufferView") != first.get("bufferView") or a.get("count") != first.get("count")
-               or a.get("byteOffset", 0) != first.get("byteOffset", 0) + 12 * j for j, a in enumerate(accs)):
+        if any(
+            a.get("sparse") is not None
+            or a.get("componentType") != 5126
+            or a.get("type") != "VEC3"
+            or a.get("bufferView") != first.get("bufferView")
+            or a.get("count") != first.get("count")
+            or a.get("byteOffset", 0) != first.get("byteOffset", 0) + 12 * j
+            for j, a in enumerate(accs)
+        ):
             return None
         if first.get("bufferView") is None or first.get("byteOffset", 0) != 0:
             return None
@@ -157,14 +169,19 @@ class AccessorReader:
         elem = dtype.itemsize * ncomp
         offset = acc.get("byteOffset", 0)
         if not isinstance(offset, int) or isinstance(offset, bool) or offset < 0 or offset % dtype.itemsize:
-            raise self._err(where, f"byteOffset must be a non-negative multiple of {dtype.itemsize}", offset,
-                            "byteOffset")
+            raise self._err(
+                where, f"byteOffset must be a non-negative multiple of {dtype.itemsize}", offset, "byteOffset"
+            )
         if "bufferView" in acc:
             data, stride = self.buffer_view(acc["bufferView"])
             step = stride or elem
             if step < elem:
-                raise self._err(where, f"bufferView byteStride {step} is smaller than one element ({elem} bytes)",
-                                step, "byteStride")
+                raise self._err(
+                    where,
+                    f"bufferView byteStride {step} is smaller than one element ({elem} bytes)",
+                    step,
+                    "byteStride",
+                )
             need = offset + step * (count - 1) + elem
             if need > len(data):
                 raise self._err(
@@ -174,17 +191,21 @@ class AccessorReader:
                     count,
                     "count",
                 )
-            arr = np.ndarray((count, ncomp), dtype=dtype, buffer=data, offset=offset,
-                             strides=(step, dtype.itemsize))
+            arr = np.ndarray((count, ncomp), dtype=dtype, buffer=data, offset=offset, strides=(step, dtype.itemsize))
             if step != elem or "sparse" in acc or data.readonly:
                 arr = arr.copy()  # packed, non-sparse data stays a view of the (writable) file bytes
         else:
             if offset:
                 raise self._err(where, "byteOffset given without a bufferView", offset, "byteOffset")
             if count > self.max_zero_count:
-                raise self._err(where, f"count {count} without a bufferView: such an accessor is all zeros, and "
-                                f"this file's buffers can give values to at most {self.max_zero_count} vertices "
-                                f"({MIN_VERTEX_BYTES} bytes each), so the count cannot be right", count, "count")
+                raise self._err(
+                    where,
+                    f"count {count} without a bufferView: such an accessor is all zeros, and "
+                    f"this file's buffers can give values to at most {self.max_zero_count} vertices "
+                    f"({MIN_VERTEX_BYTES} bytes each), so the count cannot be right",
+                    count,
+                    "count",
+                )
             arr = np.zeros((count, ncomp), dtype=dtype)
         sparse = acc.get("sparse")
         if sparse is not None:
@@ -221,6 +242,10 @@ class AccessorReader:
             raise self._err(where, "byteOffset must be an integer", offset, "byteOffset")
         need = offset + count * ncomp * dtype.itemsize
         if offset < 0 or offset % dtype.itemsize or need > len(data):
-            raise self._err(where, f"byteOffset {offset} + {count} elements runs past the bufferView "
-                            f"({len(data)} bytes)", offset, "byteOffset")
+            raise self._err(
+                where,
+                f"byteOffset {offset} + {count} elements runs past the bufferView ({len(data)} bytes)",
+                offset,
+                "byteOffset",
+            )
         return np.frombuffer(data, dtype=dtype, count=count * ncomp, offset=offset).reshape(count, ncomp).copy()

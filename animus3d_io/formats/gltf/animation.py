@@ -32,17 +32,22 @@ def weights_keyframes(reader: AccessorReader, node: int, n_targets: int) -> tupl
             samplers = anim.get("samplers", [])
             s = ch.get("sampler")
             if not isinstance(s, int) or not 0 <= s < len(samplers):
-                raise FormatError("sampler index out of range", path=reader.path, element=where,
-                                  attribute="sampler", value=s)
+                raise FormatError(
+                    "sampler index out of range", path=reader.path, element=where, attribute="sampler", value=s
+                )
             sampler = samplers[s]
             times = reader.read(sampler.get("input"))[:, 0].astype(np.float64)
             values = reader.read(sampler.get("output"))[:, 0]
             interp = sampler.get("interpolation", "LINEAR")
             per_key = n_targets * (3 if interp == "CUBICSPLINE" else 1)
             if values.shape[0] != times.shape[0] * per_key:
-                raise FormatError(f"a weights sampler needs {per_key} outputs per keyframe ({times.shape[0]} keys)",
-                                  path=reader.path, element=f"animations[{a}].samplers[{s}]", attribute="output",
-                                  value=values.shape[0])
+                raise FormatError(
+                    f"a weights sampler needs {per_key} outputs per keyframe ({times.shape[0]} keys)",
+                    path=reader.path,
+                    element=f"animations[{a}].samplers[{s}]",
+                    attribute="output",
+                    value=values.shape[0],
+                )
             w = values.reshape(times.shape[0], -1)
             if interp == "CUBICSPLINE":
                 w = w[:, n_targets : 2 * n_targets]
@@ -71,8 +76,9 @@ def _offsets(deltas: list[np.ndarray], w: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def morph_motion(base: PrimitiveData, targets: list[dict[str, np.ndarray]], times: np.ndarray,
-                 weights: np.ndarray) -> tuple[BakedMotion, np.ndarray | None]:
+def morph_motion(
+    base: PrimitiveData, targets: list[dict[str, np.ndarray]], times: np.ndarray, weights: np.ndarray
+) -> tuple[BakedMotion, np.ndarray | None]:
     """Baked frames at each keyframe, and the frames' raw xyzw quaternions (None if not animated)."""
     n = base.count
     get = lambda name: [t.get(name) for t in targets]  # noqa: E731
@@ -106,7 +112,12 @@ def flipbook_keyframes(reader: AccessorReader, anim_index: Any, node: int) -> np
             times = reader.read(sampler["input"])[:, 0].astype(np.float64)
             values = reader.read(sampler["output"])
             if values.shape[0] != times.shape[0]:
-                raise FormatError("a scale sampler needs one output per keyframe", path=reader.path,
-                                  element=f"animations[{anim_index}]", attribute="output", value=values.shape[0])
+                raise FormatError(
+                    "a scale sampler needs one output per keyframe",
+                    path=reader.path,
+                    element=f"animations[{anim_index}]",
+                    attribute="output",
+                    value=values.shape[0],
+                )
             return times[np.any(values != 0, axis=1)]
     return None

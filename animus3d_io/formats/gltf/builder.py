@@ -13,8 +13,14 @@ from .accessors import NORMALIZED_DIVISORS, dequantize
 from .container import BinaryLayout, LazyBlock
 from .names import BYTE, FLOAT, SHORT, UBYTE, USHORT
 
-_NP_TO_COMPONENT = {np.dtype("f4"): FLOAT, np.dtype("i1"): BYTE, np.dtype("u1"): UBYTE,
-                    np.dtype("i2"): SHORT, np.dtype("u2"): USHORT, np.dtype("u4"): 5125}
+_NP_TO_COMPONENT = {
+    np.dtype("f4"): FLOAT,
+    np.dtype("i1"): BYTE,
+    np.dtype("u1"): UBYTE,
+    np.dtype("i2"): SHORT,
+    np.dtype("u2"): USHORT,
+    np.dtype("u4"): 5125,
+}
 ARRAY_BUFFER = 34962
 _TYPE_OF = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
 
@@ -127,7 +133,9 @@ def quantize_unit(values: np.ndarray, encoding: str, what: str) -> tuple[np.ndar
         row = values[i].tolist()
         raise FormatError(
             f"cannot store as normalized {encoding} ({int(bad.sum())} values outside [0, 1]); use {what}=float",
-            element=what, index=i, value=row,
+            element=what,
+            index=i,
+            value=row,
         )
     scale = NORMALIZED_DIVISORS[ctype]
     raw = np.rint(v * scale).astype(dtype)
@@ -157,8 +165,9 @@ def _interleave(n: int) -> np.ndarray:
     return order.reshape(-1)
 
 
-def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str,
-                   out: np.ndarray | None = None) -> np.ndarray:
+def color_fallback(
+    dc: np.ndarray, opacities: np.ndarray, color_space: str, out: np.ndarray | None = None
+) -> np.ndarray:
     """``[N, 4]`` uint8 linear RGBA: clamp(0.5 + C0·DC) decoded to linear, alpha = opacity.
 
     The clamp is what COLOR_0 means (a displayable colour); the SH attributes keep the real values.
@@ -174,8 +183,7 @@ def color_fallback(dc: np.ndarray, opacities: np.ndarray, color_space: str,
         out[...] = done
         return out
     for i in range(0, n, _COLOR_CHUNK):
-        _color_chunk(dc[i : i + _COLOR_CHUNK], opacities[i : i + _COLOR_CHUNK], color_space,
-                     out[i : i + _COLOR_CHUNK])
+        _color_chunk(dc[i : i + _COLOR_CHUNK], opacities[i : i + _COLOR_CHUNK], color_space, out[i : i + _COLOR_CHUNK])
     return out
 
 

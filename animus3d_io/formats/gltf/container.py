@@ -35,29 +35,45 @@ def _pad(n: int, align: int = 4) -> int:
 def parse_glb(data: memoryview, path: Path) -> tuple[dict[str, Any], memoryview | None]:
     """Split a GLB into its JSON document and its BIN chunk (or None)."""
     if len(data) < 20:
-        raise FormatError(f"file is {len(data)} bytes; a GLB needs at least a 12-byte header and a chunk header",
-                          path=path, element="header", value=len(data))
+        raise FormatError(
+            f"file is {len(data)} bytes; a GLB needs at least a 12-byte header and a chunk header",
+            path=path,
+            element="header",
+            value=len(data),
+        )
     magic, version, length = struct.unpack_from("<4sII", data, 0)
     if magic != GLB_MAGIC:  # the bytes of a file that is not ours are never echoed
         raise FormatError("not a GLB file (it does not start with the magic b'glTF')", path=path, element="header")
     if version != 2:
-        raise FormatError("only GLB version 2 is supported", path=path, element="header", attribute="version",
-                          value=version)
+        raise FormatError(
+            "only GLB version 2 is supported", path=path, element="header", attribute="version", value=version
+        )
     if length > len(data):
-        raise FormatError(f"header length runs past the end of the file ({len(data)} bytes)", path=path,
-                          element="header", attribute="length", value=length)
+        raise FormatError(
+            f"header length runs past the end of the file ({len(data)} bytes)",
+            path=path,
+            element="header",
+            attribute="length",
+            value=length,
+        )
     pos = 12
     chunks: list[tuple[int, memoryview]] = []
     while pos + 8 <= length:
         clen, ctype = struct.unpack_from("<II", data, pos)
         if pos + 8 + clen > length:
-            raise FormatError(f"chunk at byte {pos} runs past the declared file length {length}", path=path,
-                              element=f"chunk[{len(chunks)}]", attribute="chunkLength", value=clen)
+            raise FormatError(
+                f"chunk at byte {pos} runs past the declared file length {length}",
+                path=path,
+                element=f"chunk[{len(chunks)}]",
+                attribute="chunkLength",
+                value=clen,
+            )
         chunks.append((ctype, data[pos + 8 : pos + 8 + clen]))
         pos += 8 + clen + _pad(clen)
     if not chunks or chunks[0][0] != CHUNK_JSON:
-        raise FormatError("the first chunk must be JSON", path=path, element="chunk[0]",
-                          value=hex(chunks[0][0]) if chunks else None)
+        raise FormatError(
+            "the first chunk must be JSON", path=path, element="chunk[0]", value=hex(chunks[0][0]) if chunks else None
+        )
     doc = parse_json(chunks[0][1], path)
     bins = [c for t, c in chunks[1:] if t == CHUNK_BIN]
     return doc, (bins[0] if bins else None)
@@ -79,8 +95,13 @@ def resolve_uri(uri: str, base: Path, path: Path, where: str) -> Path:
     """The local file a relative buffer URI names; refuses absolute paths, schemes and ``..`` escapes."""
     parsed = urlparse(uri)
     if parsed.scheme or parsed.netloc:
-        raise FormatError("only relative file URIs and base64 data URIs are read", path=path, element=where,
-                          attribute="uri", value=uri[:60])
+        raise FormatError(
+            "only relative file URIs and base64 data URIs are read",
+            path=path,
+            element=where,
+            attribute="uri",
+            value=uri[:60],
+        )
     rel = unquote(parsed.path)
     if rel.startswith(("/", "\\")) or Path(rel).is_absolute() or (len(rel) > 1 and rel[1] == ":"):
         raise FormatError("absolute paths are refused", path=path, element=where, attribute="uri", value=uri)
@@ -103,21 +124,31 @@ def load_buffers(doc: dict[str, Any], path: Path, glb_bin: memoryview | None) ->
             raise FormatError("must be a JSON object", path=path, element=where)
         length = buf.get("byteLength")
         if not isinstance(length, int) or isinstance(length, bool) or length < 1:
-            raise FormatError("byteLength must be a positive integer", path=path, element=where,
-                              attribute="byteLength", value=length)
+            raise FormatError(
+                "byteLength must be a positive integer", path=path, element=where, attribute="byteLength", value=length
+            )
         uri = buf.get("uri")
         if uri is None:
             if i != 0 or glb_bin is None:
-                raise FormatError("a buffer without a uri must be the first buffer of a GLB with a BIN chunk",
-                                  path=path, element=where, attribute="uri")
+                raise FormatError(
+                    "a buffer without a uri must be the first buffer of a GLB with a BIN chunk",
+                    path=path,
+                    element=where,
+                    attribute="uri",
+                )
             data = glb_bin
         elif not isinstance(uri, str):
             raise FormatError("uri must be a string", path=path, element=where, attribute="uri", value=uri)
         elif uri.startswith("data:"):
             prefix = next((p for p in _DATA_URI_PREFIXES if uri.startswith(p)), None)
             if prefix is None:
-                raise FormatError(f"data URIs must start with one of {list(_DATA_URI_PREFIXES)}", path=path,
-                                  element=where, attribute="uri", value=uri[:40])
+                raise FormatError(
+                    f"data URIs must start with one of {list(_DATA_URI_PREFIXES)}",
+                    path=path,
+                    element=where,
+                    attribute="uri",
+                    value=uri[:40],
+                )
             try:
                 data = memoryview(base64.b64decode(uri[len(prefix) :], validate=True))
             except ValueError as exc:
@@ -128,15 +159,26 @@ def load_buffers(doc: dict[str, Any], path: Path, glb_bin: memoryview | None) ->
                 found = target.is_file()
                 read = _read_writable(target).data if found else None
             except OSError as exc:  # a name too long for the file system, no permission to read
-                raise FormatError(f"the buffer file cannot be read ({exc.strerror or exc})", path=path, element=where,
-                                  attribute="uri", value=uri) from None
+                raise FormatError(
+                    f"the buffer file cannot be read ({exc.strerror or exc})",
+                    path=path,
+                    element=where,
+                    attribute="uri",
+                    value=uri,
+                ) from None
             if read is None:
-                raise FormatError("the buffer file does not exist", path=path, element=where, attribute="uri",
-                                  value=uri)
+                raise FormatError(
+                    "the buffer file does not exist", path=path, element=where, attribute="uri", value=uri
+                )
             data = read
         if len(data) < length:
-            raise FormatError(f"byteLength is larger than the {len(data)} bytes the buffer holds", path=path,
-                              element=where, attribute="byteLength", value=length)
+            raise FormatError(
+                f"byteLength is larger than the {len(data)} bytes the buffer holds",
+                path=path,
+                element=where,
+                attribute="byteLength",
+                value=length,
+            )
         out.append(data)
     return out
 
@@ -250,8 +292,10 @@ def _json_bytes(doc: dict[str, Any], pad_byte: bytes = b" ") -> bytes:
     try:
         raw = json.dumps(doc, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
     except (TypeError, ValueError) as exc:
-        raise FormatError(f"cannot be written as glTF JSON ({exc}); metadata.provenance must hold plain, "
-                          "finite JSON values", element="json") from exc
+        raise FormatError(
+            f"cannot be written as glTF JSON ({exc}); metadata.provenance must hold plain, finite JSON values",
+            element="json",
+        ) from exc
     return raw + pad_byte * _pad(len(raw))
 
 
@@ -261,8 +305,11 @@ def write_glb(doc: dict[str, Any], layout: BinaryLayout, out: Path) -> None:
     js = _json_bytes(doc)
     total = 12 + 8 + len(js) + (8 + layout.padded_size if layout.size else 0)
     if total >= 2**32:
-        raise FormatError(f"a GLB cannot exceed 4 GiB; this one would be {total} bytes (write .gltf with an "
-                          "external .bin instead)", path=out, value=total)
+        raise FormatError(
+            f"a GLB cannot exceed 4 GiB; this one would be {total} bytes (write .gltf with an external .bin instead)",
+            path=out,
+            value=total,
+        )
     with open(out, "wb") as fh:
         fh.write(struct.pack("<4sII", GLB_MAGIC, 2, total))
         fh.write(struct.pack("<II", len(js), CHUNK_JSON))
@@ -283,5 +330,3 @@ def write_gltf(doc: dict[str, Any], layout: BinaryLayout, out: Path, bin_out: Pa
             uri = quote(bin_name)
         doc["buffers"] = [{"byteLength": layout.padded_size, "uri": uri}]
     out.write_bytes(_json_bytes(doc))
-
-

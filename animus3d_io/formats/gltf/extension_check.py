@@ -42,8 +42,14 @@ def schema_problems(instance: Any, schema_name: str, where: str) -> list[Problem
     out = []
     for err in sorted(_validator(schema_name).iter_errors(instance), key=lambda e: list(e.absolute_path)):
         loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err.absolute_path)
-        out.append(Problem(f"{where}{loc}", None, None if isinstance(err.instance, dict) else err.instance,
-                           f"schema: {err.message}"))
+        out.append(
+            Problem(
+                f"{where}{loc}",
+                None,
+                None if isinstance(err.instance, dict) else err.instance,
+                f"schema: {err.message}",
+            )
+        )
     return out
 
 
@@ -52,12 +58,14 @@ def _first_bad(mask: np.ndarray, values: np.ndarray, attribute: str, message: st
         return []
     i = int(np.argwhere(mask)[0][0])
     v = values[i]
-    return [Problem(attribute, i, v.tolist() if isinstance(v, np.ndarray) else float(v), message,
-                    count=int(mask.sum()))]
+    return [
+        Problem(attribute, i, v.tolist() if isinstance(v, np.ndarray) else float(v), message, count=int(mask.sum()))
+    ]
 
 
-def _check_attribute(reader: AccessorReader, attributes: dict[str, Any], name: str, where: str,
-                     counts: dict[str, int]) -> tuple[list[Problem], np.ndarray | None]:
+def _check_attribute(
+    reader: AccessorReader, attributes: dict[str, Any], name: str, where: str, counts: dict[str, int]
+) -> tuple[list[Problem], np.ndarray | None]:
     attr = f"{where}.{name}"
     index = attributes[name]
     try:
@@ -76,8 +84,14 @@ def _check_attribute(reader: AccessorReader, attributes: dict[str, Any], name: s
         allowed = ((5126, False),)
     if name != "COLOR_0" and (ctype, norm) not in allowed:
         names = ", ".join(f"{'normalized ' if n else ''}{COMPONENT_NAMES[c]}" for c, n in allowed)
-        out.append(Problem(attr, None, f"{'normalized ' if norm else ''}{COMPONENT_NAMES[ctype]}",
-                           f"component type not allowed (allowed: {names})"))
+        out.append(
+            Problem(
+                attr,
+                None,
+                f"{'normalized ' if norm else ''}{COMPONENT_NAMES[ctype]}",
+                f"component type not allowed (allowed: {names})",
+            )
+        )
     counts[name] = int(acc["count"])
     values = dequantize(raw, ctype, norm)
     bad = ~np.all(np.isfinite(values), axis=1)
@@ -87,8 +101,9 @@ def _check_attribute(reader: AccessorReader, attributes: dict[str, Any], name: s
 
 def primitive_problems(reader: AccessorReader, prim: dict[str, Any], where: str) -> list[Problem]:
     """Every problem of one KHR_gaussian_splatting primitive."""
-    out = schema_problems(prim["extensions"][KHR], "KHR_gaussian_splatting.primitive.schema.json",
-                          f"{where}.extensions.{KHR}")
+    out = schema_problems(
+        prim["extensions"][KHR], "KHR_gaussian_splatting.primitive.schema.json", f"{where}.extensions.{KHR}"
+    )
     mode = prim.get("mode", 4)
     if mode != 0:
         out.append(Problem(f"{where}.mode", None, mode, "a splat primitive must use mode 0 (POINTS)"))
@@ -119,8 +134,7 @@ def primitive_problems(reader: AccessorReader, prim: dict[str, Any], where: str)
         tol = QUANTIZED_QUAT_TOLERANCE.get(ctype, QUAT_NORM_TOLERANCE)
         q = values[ROTATION].astype(np.float64)
         norm = np.linalg.norm(q, axis=1)
-        out += _first_bad(np.abs(norm - 1) > tol, q, f"{where}.{ROTATION}",
-                          f"not a unit quaternion (|‖q‖−1| > {tol})")
+        out += _first_bad(np.abs(norm - 1) > tol, q, f"{where}.{ROTATION}", f"not a unit quaternion (|‖q‖−1| > {tol})")
     if SCALE in values:
         out += _first_bad(np.any(values[SCALE] < 0, axis=1), values[SCALE], f"{where}.{SCALE}", "σ must be ≥ 0")
     if OPACITY in values:
@@ -135,8 +149,9 @@ def primitive_problems(reader: AccessorReader, prim: dict[str, Any], where: str)
                 out.append(Problem(f"{where}.targets[{j}].{name}", None, index, exc.reason))
                 continue
             if n is not None and acc["count"] != n:
-                out.append(Problem(f"{where}.targets[{j}].{name}", None, acc["count"],
-                                   f"count differs from POSITION's {n}"))
+                out.append(
+                    Problem(f"{where}.targets[{j}].{name}", None, acc["count"], f"count differs from POSITION's {n}")
+                )
     return out
 
 
@@ -146,13 +161,18 @@ def _vendor_problems(doc: dict[str, Any], vendor: Any) -> list[Problem]:
     if out or not isinstance(vendor, dict):
         return out
     anim = vendor["animation"]
-    refs = [("nodes", anim.get("node"), "animation.node"), ("meshes", anim.get("mesh"), "animation.mesh"),
-            ("meshes", anim.get("canonicalMesh"), "animation.canonicalMesh"),
-            ("animations", anim.get("animation"), "animation.animation")]
+    refs = [
+        ("nodes", anim.get("node"), "animation.node"),
+        ("meshes", anim.get("mesh"), "animation.mesh"),
+        ("meshes", anim.get("canonicalMesh"), "animation.canonicalMesh"),
+        ("animations", anim.get("animation"), "animation.animation"),
+    ]
     refs += [("nodes", v, f"animation.frameNodes[{i}]") for i, v in enumerate(anim.get("frameNodes", []))]
     refs += [("bufferViews", s["bufferView"], f"extras[{k!r}].bufferView") for k, s in vendor.get("extras", {}).items()]
-    refs += [("bufferViews", s["bufferView"], f"motionField.arrays[{k!r}].bufferView")
-             for k, s in vendor.get("motionField", {}).get("arrays", {}).items()]
+    refs += [
+        ("bufferViews", s["bufferView"], f"motionField.arrays[{k!r}].bufferView")
+        for k, s in vendor.get("motionField", {}).get("arrays", {}).items()
+    ]
     for kind, value, name in refs:
         if value is not None and not value < len(doc.get(kind, [])):
             out.append(Problem(f"{where}.{name}", None, value, f"index out of range ({len(doc.get(kind, []))} {kind})"))
@@ -160,8 +180,14 @@ def _vendor_problems(doc: dict[str, Any], vendor: Any) -> list[Problem]:
     if times is not None and len(times) > 1 and not np.all(np.diff(np.asarray(times, np.float64)) > 0):
         out.append(Problem(f"{where}.animation.frameTimes", None, None, "times must be strictly increasing"))
     if "frameNodes" in anim and times is not None and len(anim["frameNodes"]) != len(times):
-        out.append(Problem(f"{where}.animation.frameNodes", None, len(anim["frameNodes"]),
-                           f"needs one node per frame time ({len(times)})"))
+        out.append(
+            Problem(
+                f"{where}.animation.frameNodes",
+                None,
+                len(anim["frameNodes"]),
+                f"needs one node per frame time ({len(times)})",
+            )
+        )
     return out
 
 
@@ -177,8 +203,10 @@ def validate_file(path: Path) -> list[Problem]:
         return [Problem(exc.element or "file", exc.index, exc.value, exc.reason)]
     out: list[Problem] = []
     try:
-        out += [Problem("extensionsUsed", None, None, m.split(": ", 1)[1], severity="warning")
-                for m in check_extensions(doc, path)]
+        out += [
+            Problem("extensionsUsed", None, None, m.split(": ", 1)[1], severity="warning")
+            for m in check_extensions(doc, path)
+        ]
     except FormatError as exc:
         out.append(Problem("extensionsRequired", None, exc.value, exc.reason))
     except TypeError as exc:
@@ -205,9 +233,15 @@ def _document_problems(doc: dict[str, Any], buffers: list[memoryview], path: Pat
     elif KHR not in (doc.get("extensionsUsed") or []):
         out.append(Problem("extensionsUsed", None, None, f"{KHR} is used but not listed"))
     if KHR in (doc.get("extensionsRequired") or []):
-        out.append(Problem("extensionsRequired", None, KHR,
-                           "listing it as required stops plain viewers from showing the point-cloud fallback",
-                           severity="warning"))
+        out.append(
+            Problem(
+                "extensionsRequired",
+                None,
+                KHR,
+                "listing it as required stops plain viewers from showing the point-cloud fallback",
+                severity="warning",
+            )
+        )
     vendor = (doc.get("extensions") or {}).get(VENDOR)
     if vendor is not None:
         out += _vendor_problems(doc, vendor)
@@ -232,7 +266,8 @@ def describe(path: Path) -> dict[str, str]:
         turned = ", turned 180° about +Y: orientation splat-transform" if st else ""
         lines["source frame"] = f"{vendor.get('sourceFrame', '?')} (stored in glTF's RUB{turned})"
         lines["animation"] = anim.get("mode", "none") + (
-            f", {len(anim['frameTimes'])} frames" if "frameTimes" in anim else "")
+            f", {len(anim['frameTimes'])} frames" if "frameTimes" in anim else ""
+        )
         if "motionField" in vendor:
             lines["motion field"] = f"{len(vendor['motionField'].get('arrays', {}))} arrays"
     encodings = set()
@@ -242,8 +277,10 @@ def describe(path: Path) -> dict[str, str]:
                 idx = (prim.get("attributes") or {}).get(name)
                 if isinstance(idx, int) and idx < len(doc.get("accessors", [])):
                     acc = doc["accessors"][idx]
-                    encodings.add(f"{name.split(':')[1].lower()} {COMPONENT_NAMES.get(acc.get('componentType'), '?')}"
-                                  f"{' normalized' if acc.get('normalized') else ''}")
+                    encodings.add(
+                        f"{name.split(':')[1].lower()} {COMPONENT_NAMES.get(acc.get('componentType'), '?')}"
+                        f"{' normalized' if acc.get('normalized') else ''}"
+                    )
     if encodings:
         lines["encodings"] = ", ".join(sorted(encodings))
     return lines

@@ -19,8 +19,17 @@ RDF (3DGS) data that is a 180° turn about Z, which is what splat-transform's GL
 
 FLOAT, BYTE, UBYTE, SHORT, USHORT, UINT = 5126, 5120, 5121, 5122, 5123, 5125
 ALLOWED_COMPONENTS: dict[str, tuple[tuple[int, bool], ...]] = {
-    "POSITION": ((FLOAT, False), (BYTE, False), (BYTE, True), (UBYTE, False), (UBYTE, True), (SHORT, False),
-                 (SHORT, True), (USHORT, False), (USHORT, True)),
+    "POSITION": (
+        (FLOAT, False),
+        (BYTE, False),
+        (BYTE, True),
+        (UBYTE, False),
+        (UBYTE, True),
+        (SHORT, False),
+        (SHORT, True),
+        (USHORT, False),
+        (USHORT, True),
+    ),
     ROTATION: ((FLOAT, False), (BYTE, True), (SHORT, True)),
     SCALE: ((FLOAT, False), (UBYTE, False), (UBYTE, True), (USHORT, False), (USHORT, True)),
     OPACITY: ((FLOAT, False), (UBYTE, True), (USHORT, True)),

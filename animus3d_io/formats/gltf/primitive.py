@@ -52,33 +52,53 @@ def sh_degree_of(attributes: dict[str, Any], where: str, path: Any) -> int:
         raise FormatError("the required attribute is missing", path=path, element=where, attribute=sh_name(0, 0))
     degree = max(present)
     if degree > 3:
-        raise FormatError("SH degree above 3 is not supported", path=path, element=where,
-                          attribute=sh_name(degree, 0), value=degree)
+        raise FormatError(
+            "SH degree above 3 is not supported", path=path, element=where, attribute=sh_name(degree, 0), value=degree
+        )
     for lvl in range(degree + 1):
         missing = sorted(set(range(2 * lvl + 1)) - present.get(lvl, set()))
         if missing:
-            raise FormatError(f"SH degree {degree} needs every coefficient of degree {lvl} (degrees must be "
-                              "complete)", path=path, element=where, attribute=sh_name(lvl, missing[0]))
+            raise FormatError(
+                f"SH degree {degree} needs every coefficient of degree {lvl} (degrees must be complete)",
+                path=path,
+                element=where,
+                attribute=sh_name(lvl, missing[0]),
+            )
         extra = sorted(present.get(lvl, set()) - set(range(2 * lvl + 1)))
         if extra:
-            raise FormatError(f"degree {lvl} has coefficients 0..{2 * lvl} only", path=path, element=where,
-                              attribute=sh_name(lvl, extra[0]))
+            raise FormatError(
+                f"degree {lvl} has coefficients 0..{2 * lvl} only",
+                path=path,
+                element=where,
+                attribute=sh_name(lvl, extra[0]),
+            )
     return degree
 
 
 def _check_shape(arr: np.ndarray, comps: int, count: int, name: str, where: str, path: Any) -> np.ndarray:
     if arr.shape[1] != comps:
         want = "SCALAR" if comps == 1 else f"VEC{comps}"
-        raise FormatError(f"accessor type must be {want}", path=path, element=where, attribute=name,
-                          value=f"{arr.shape[1]} components")
+        raise FormatError(
+            f"accessor type must be {want}",
+            path=path,
+            element=where,
+            attribute=name,
+            value=f"{arr.shape[1]} components",
+        )
     if arr.shape[0] != count:
-        raise FormatError(f"count differs from POSITION's {count} (every attribute needs one value per splat)",
-                          path=path, element=where, attribute=name, value=arr.shape[0])
+        raise FormatError(
+            f"count differs from POSITION's {count} (every attribute needs one value per splat)",
+            path=path,
+            element=where,
+            attribute=name,
+            value=arr.shape[0],
+        )
     return arr
 
 
-def read_attribute(reader: AccessorReader, attributes: dict[str, Any], name: str, comps: int, count: int | None,
-                   where: str) -> np.ndarray:
+def read_attribute(
+    reader: AccessorReader, attributes: dict[str, Any], name: str, comps: int, count: int | None, where: str
+) -> np.ndarray:
     """Attribute ``name`` as float32 ``[count, comps]`` with its type and count checked."""
     if name not in attributes:
         raise FormatError("the required attribute is missing", path=reader.path, element=where, attribute=name)

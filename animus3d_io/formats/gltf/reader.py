@@ -40,11 +40,18 @@ def check_extensions(doc: dict[str, Any], path: Path) -> list[str]:
     required = doc.get("extensionsRequired", []) or []
     for name in required:
         if name not in KNOWN_EXTENSIONS:
-            raise FormatError("the file requires an extension this reader does not support", path=path,
-                              element="extensionsRequired", value=name)
+            raise FormatError(
+                "the file requires an extension this reader does not support",
+                path=path,
+                element="extensionsRequired",
+                value=name,
+            )
     used = doc.get("extensionsUsed", []) or []
-    return [f"{path}: optional extension {name!r} is not supported and was ignored"
-            for name in used if name not in KNOWN_EXTENSIONS]
+    return [
+        f"{path}: optional extension {name!r} is not supported and was ignored"
+        for name in used
+        if name not in KNOWN_EXTENSIONS
+    ]
 
 
 def _node_matrix(node: dict[str, Any]) -> np.ndarray:
@@ -64,16 +71,20 @@ def splat_nodes(doc: dict[str, Any], path: Path) -> list[tuple[int, np.ndarray]]
     nodes = doc.get("nodes", [])
     scenes = doc.get("scenes", [])
     scene = doc.get("scene", 0)
-    roots = scenes[scene].get("nodes", []) if isinstance(scene, int) and 0 <= scene < len(scenes) else \
-        list(range(len(nodes)))
+    roots = (
+        scenes[scene].get("nodes", [])
+        if isinstance(scene, int) and 0 <= scene < len(scenes)
+        else list(range(len(nodes)))
+    )
     out, stack, seen = [], [(r, np.eye(4)) for r in roots], set()
     while stack:
         i, parent = stack.pop(0)
         if not isinstance(i, int) or not 0 <= i < len(nodes):
             raise FormatError("node index out of range", path=path, element="nodes", value=i)
         if i in seen:
-            raise FormatError("the node hierarchy has a cycle or a node with two parents", path=path,
-                              element=f"nodes[{i}]")
+            raise FormatError(
+                "the node hierarchy has a cycle or a node with two parents", path=path, element=f"nodes[{i}]"
+            )
         seen.add(i)
         world = parent @ _node_matrix(nodes[i])
         mesh = nodes[i].get("mesh")
@@ -104,21 +115,46 @@ def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray |
         unit, bad = normalize_quats(wxyz)
     if bad.any():
         i = int(np.argwhere(bad)[0][0])
-        raise FormatError("zero or non-finite quaternion", path=path, element=where, index=i,
-                          attribute="KHR_gaussian_splatting:ROTATION", value=q[i].tolist())
+        raise FormatError(
+            "zero or non-finite quaternion",
+            path=path,
+            element=where,
+            index=i,
+            attribute="KHR_gaussian_splatting:ROTATION",
+            value=q[i].tolist(),
+        )
     # one cheap pass each (see _maybe_finite; min/max catch NaN too) and the locating pass only when
     # something may be wrong (a locating pass that finds nothing means the sum merely overflowed)
     checks = [
-        (_maybe_finite(p.means), lambda: ~np.all(np.isfinite(p.means), axis=1), p.means,
-         "POSITION", "not finite"),
-        (_maybe_finite(p.sh), lambda: ~np.all(np.isfinite(p.sh), axis=(1, 2)), p.sh[:, 0],
-         "KHR_gaussian_splatting:SH_DEGREE_*", "not finite"),
-        (_maybe_finite(p.scales), lambda: ~np.all(np.isfinite(p.scales), axis=1), p.scales,
-         "KHR_gaussian_splatting:SCALE", "not finite"),
-        (p.scales.min() >= 0, lambda: ~np.all(p.scales >= 0, axis=1), p.scales, "KHR_gaussian_splatting:SCALE",
-         "σ must be ≥ 0"),
-        (p.opacities.min() >= 0 and p.opacities.max() <= 1, lambda: ~((p.opacities >= 0) & (p.opacities <= 1)),
-         p.opacities, "KHR_gaussian_splatting:OPACITY", "opacity must be in [0, 1]"),
+        (_maybe_finite(p.means), lambda: ~np.all(np.isfinite(p.means), axis=1), p.means, "POSITION", "not finite"),
+        (
+            _maybe_finite(p.sh),
+            lambda: ~np.all(np.isfinite(p.sh), axis=(1, 2)),
+            p.sh[:, 0],
+            "KHR_gaussian_splatting:SH_DEGREE_*",
+            "not finite",
+        ),
+        (
+            _maybe_finite(p.scales),
+            lambda: ~np.all(np.isfinite(p.scales), axis=1),
+            p.scales,
+            "KHR_gaussian_splatting:SCALE",
+            "not finite",
+        ),
+        (
+            p.scales.min() >= 0,
+            lambda: ~np.all(p.scales >= 0, axis=1),
+            p.scales,
+            "KHR_gaussian_splatting:SCALE",
+            "σ must be ≥ 0",
+        ),
+        (
+            p.opacities.min() >= 0 and p.opacities.max() <= 1,
+            lambda: ~((p.opacities >= 0) & (p.opacities <= 1)),
+            p.opacities,
+            "KHR_gaussian_splatting:OPACITY",
+            "opacity must be in [0, 1]",
+        ),
     ]
     for ok, locate, values, name, message in checks:
         if ok:
@@ -128,8 +164,14 @@ def to_splats(p: PrimitiveData, path: Path, where: str, quats_xyzw: np.ndarray |
             continue
         i = int(np.argwhere(mask)[0][0])
         v = values[i]
-        raise FormatError(f"{message} ({int(mask.sum())} splats in all)", path=path, element=where, index=i,
-                          attribute=name, value=v.tolist() if isinstance(v, np.ndarray) else float(v))
+        raise FormatError(
+            f"{message} ({int(mask.sum())} splats in all)",
+            path=path,
+            element=where,
+            index=i,
+            attribute=name,
+            value=v.tolist() if isinstance(v, np.ndarray) else float(v),
+        )
     return Splats(means=p.means, quats=unit, scales=p.scales, opacities=p.opacities, sh=p.sh)
 
 
@@ -146,18 +188,32 @@ def _xyzw_frames_to_wxyz(q: np.ndarray, path: Path) -> np.ndarray:
     unit, bad = normalize_quats(q[..., [3, 0, 1, 2]])
     if bad.any():
         t, i = (int(v) for v in np.argwhere(bad)[0])
-        raise FormatError(f"frame {t}: zero quaternion after morphing", path=path, element="morph targets",
-                          index=i, attribute="KHR_gaussian_splatting:ROTATION", value=q[t, i].tolist())
+        raise FormatError(
+            f"frame {t}: zero quaternion after morphing",
+            path=path,
+            element="morph targets",
+            index=i,
+            attribute="KHR_gaussian_splatting:ROTATION",
+            value=q[t, i].tolist(),
+        )
     return unit
 
 
 def _vendor_shape(spec: Any, path: Path, where: str) -> tuple[int, ...]:
     """The ``shape`` of one of our vendor arrays: at most 8 non-negative integers."""
     shape = spec.get("shape", []) if isinstance(spec, dict) else None
-    if not isinstance(shape, list) or len(shape) > 8 or \
-            not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape):
-        raise FormatError("shape must be a list of at most 8 non-negative integers", path=path, element=where,
-                          attribute="shape", value=shape)
+    if (
+        not isinstance(shape, list)
+        or len(shape) > 8
+        or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)
+    ):
+        raise FormatError(
+            "shape must be a list of at most 8 non-negative integers",
+            path=path,
+            element=where,
+            attribute="shape",
+            value=shape,
+        )
     return tuple(shape)
 
 
@@ -168,15 +224,21 @@ def _vendor_arrays(reader: AccessorReader, spec: dict[str, Any], where: str, dty
     try:
         dt = np.dtype(text)
     except TypeError:
-        raise FormatError("dtype is not a numpy dtype string", path=reader.path, element=where, attribute="dtype",
-                          value=text) from None
+        raise FormatError(
+            "dtype is not a numpy dtype string", path=reader.path, element=where, attribute="dtype", value=text
+        ) from None
     if dt.hasobject or dt.itemsize == 0:
-        raise FormatError("dtype must be a plain numeric type", path=reader.path, element=where, attribute="dtype",
-                          value=text)
+        raise FormatError(
+            "dtype must be a plain numeric type", path=reader.path, element=where, attribute="dtype", value=text
+        )
     need = math.prod(shape) * dt.itemsize
     if need != len(data):
-        raise FormatError(f"shape {list(shape)} of {dt} needs {need} bytes, the bufferView has {len(data)}",
-                          path=reader.path, element=where, value=list(shape))
+        raise FormatError(
+            f"shape {list(shape)} of {dt} needs {need} bytes, the bufferView has {len(data)}",
+            path=reader.path,
+            element=where,
+            value=list(shape),
+        )
     return np.frombuffer(data, dtype=dt).reshape(shape).copy()
 
 
@@ -191,8 +253,10 @@ def _field_motion(reader: AccessorReader, spec: dict[str, Any], baked: BakedMoti
     config = config_from_json(spec["config"], str(reader.path), f"{where}.config")
     shapes = {name: _vendor_shape(s, reader.path, f"{where}.arrays[{name!r}]") for name, s in specs.items()}
     check_parameter_count(config, shapes, str(reader.path), f"{where}.config")  # before any array is read
-    arrays = {name: _vendor_arrays(reader, s, f"{where}.arrays[{name!r}]", "<f4").astype(np.float32)
-              for name, s in specs.items()}
+    arrays = {
+        name: _vendor_arrays(reader, s, f"{where}.arrays[{name!r}]", "<f4").astype(np.float32)
+        for name, s in specs.items()
+    }
     matrix = np.asarray(spec.get("matrix", np.eye(4).reshape(-1)), dtype=np.float64).reshape(4, 4)
     sim = Similarity.from_matrix(matrix)
     if baked is not None and not sim.is_identity:
@@ -212,30 +276,47 @@ def _read_ours(reader: AccessorReader, vendor: dict[str, Any]) -> SplatAsset:
         mesh = anim.get("canonicalMesh")
         prim = _splat_primitive(doc, mesh) if isinstance(mesh, int) else None
         if prim is None:
-            raise FormatError("canonicalMesh must name a mesh with a splat primitive", path=path,
-                              element=f"extensions.{VENDOR}.animation", attribute="canonicalMesh", value=mesh)
+            raise FormatError(
+                "canonicalMesh must name a mesh with a splat primitive",
+                path=path,
+                element=f"extensions.{VENDOR}.animation",
+                attribute="canonicalMesh",
+                value=mesh,
+            )
         base = decode_primitive(reader, prim, f"meshes[{mesh}].primitives")
         splats = to_splats(base, path, f"meshes[{mesh}]")
         motion = _read_flipbook(reader, anim, base, splats)
     else:
         if not isinstance(node_index, int) or not 0 <= node_index < len(nodes) or "mesh" not in nodes[node_index]:
-            raise FormatError("animation.node must name the node holding the splat mesh", path=path,
-                              element=f"extensions.{VENDOR}", attribute="animation.node", value=node_index)
+            raise FormatError(
+                "animation.node must name the node holding the splat mesh",
+                path=path,
+                element=f"extensions.{VENDOR}",
+                attribute="animation.node",
+                value=node_index,
+            )
         mesh = nodes[node_index]["mesh"]
         prim = _splat_primitive(doc, mesh) if isinstance(mesh, int) and 0 <= mesh < len(meshes) else None
         if prim is None:
-            raise FormatError("the node's mesh has no KHR_gaussian_splatting primitive", path=path,
-                              element=f"nodes[{node_index}]", value=mesh)
+            raise FormatError(
+                "the node's mesh has no KHR_gaussian_splatting primitive",
+                path=path,
+                element=f"nodes[{node_index}]",
+                value=mesh,
+            )
         base = decode_primitive(reader, prim, f"meshes[{mesh}].primitives")
         splats = to_splats(base, path, f"meshes[{mesh}]")
         if mode == "morph":
             motion = _read_morph(reader, prim, base, node_index, f"meshes[{mesh}].primitives", anim)
-    extras = {name: _vendor_arrays(reader, s, f"{VENDOR}.extras[{name!r}]", None)
-              for name, s in vendor.get("extras", {}).items()}
+    extras = {
+        name: _vendor_arrays(reader, s, f"{VENDOR}.extras[{name!r}]", None)
+        for name, s in vendor.get("extras", {}).items()
+    }
     if extras:
         splats = splats.replace(extras=extras)
-    md = check_metadata(Metadata.from_json(vendor.get("metadata", {})), path=path, element=f"extensions.{VENDOR}",
-                        attribute="metadata").replace(frame=GLTF)
+    md = check_metadata(
+        Metadata.from_json(vendor.get("metadata", {})), path=path, element=f"extensions.{VENDOR}", attribute="metadata"
+    ).replace(frame=GLTF)
     asset = SplatAsset(splats, motion, md)
     if "motionField" in vendor:
         asset = asset.replace(motion=_field_motion(reader, vendor["motionField"], motion))
@@ -248,22 +329,42 @@ def _exact_times(anim: dict[str, Any], times: np.ndarray, path: Path) -> np.ndar
         return times
     exact = np.asarray(exact, dtype=np.float64)
     if exact.ndim != 1 or not np.all(np.isfinite(exact)):
-        raise FormatError("frameTimes must be a list of finite numbers", path=path,
-                          element=f"extensions.{VENDOR}.animation", attribute="frameTimes")
+        raise FormatError(
+            "frameTimes must be a list of finite numbers",
+            path=path,
+            element=f"extensions.{VENDOR}.animation",
+            attribute="frameTimes",
+        )
     if exact.shape != times.shape:
-        raise FormatError(f"frameTimes has {exact.size} entries but the animation has {times.size} keyframes",
-                          path=path, element=f"extensions.{VENDOR}.animation", attribute="frameTimes",
-                          value=exact.size)
+        raise FormatError(
+            f"frameTimes has {exact.size} entries but the animation has {times.size} keyframes",
+            path=path,
+            element=f"extensions.{VENDOR}.animation",
+            attribute="frameTimes",
+            value=exact.size,
+        )
     step = np.diff(exact)
     if step.size and not np.all(step > 0):
         k = int(np.argmax(~(step > 0))) + 1
-        raise FormatError("frameTimes must be strictly increasing", path=path, element=f"extensions.{VENDOR}.animation",
-                          index=k, attribute="frameTimes", value=float(exact[k]))
+        raise FormatError(
+            "frameTimes must be strictly increasing",
+            path=path,
+            element=f"extensions.{VENDOR}.animation",
+            index=k,
+            attribute="frameTimes",
+            value=float(exact[k]),
+        )
     return exact
 
 
-def _read_morph(reader: AccessorReader, prim: dict[str, Any], base: PrimitiveData, node: int, where: str,
-                anim: dict[str, Any] | None) -> BakedMotion | None:
+def _read_morph(
+    reader: AccessorReader,
+    prim: dict[str, Any],
+    base: PrimitiveData,
+    node: int,
+    where: str,
+    anim: dict[str, Any] | None,
+) -> BakedMotion | None:
     targets = decode_targets(reader, prim, base.count, where)
     if not targets:
         return None
@@ -275,9 +376,13 @@ def _read_morph(reader: AccessorReader, prim: dict[str, Any], base: PrimitiveDat
     motion, quats = morph_motion(base, targets, times, weights)
     times = _exact_times(anim or {}, times, reader.path)
     _check_morphed(motion, reader.path, where)
-    return BakedMotion(times=times, offsets=motion.offsets,
-                       quats=None if quats is None else _xyzw_frames_to_wxyz(quats, reader.path),
-                       scales=motion.scales, opacities=motion.opacities)
+    return BakedMotion(
+        times=times,
+        offsets=motion.offsets,
+        quats=None if quats is None else _xyzw_frames_to_wxyz(quats, reader.path),
+        scales=motion.scales,
+        opacities=motion.opacities,
+    )
 
 
 def _check_keyframes(times: np.ndarray, weights: np.ndarray, path: Path, node: int) -> None:
@@ -288,8 +393,14 @@ def _check_keyframes(times: np.ndarray, weights: np.ndarray, path: Path, node: i
     step = np.diff(times)
     if step.size and not np.all(step > 0):
         k = int(np.argmax(~(step > 0))) + 1
-        raise FormatError("keyframe times must be strictly increasing", path=path, element=where, index=k,
-                          attribute="input", value=float(times[k]))
+        raise FormatError(
+            "keyframe times must be strictly increasing",
+            path=path,
+            element=where,
+            index=k,
+            attribute="input",
+            value=float(times[k]),
+        )
 
 
 def _check_morphed(motion: BakedMotion, path: Path, where: str) -> None:
@@ -311,17 +422,27 @@ def _read_flipbook(reader: AccessorReader, anim: dict[str, Any], base: Primitive
     for k, node in enumerate(frame_nodes):
         nodes = doc.get("nodes", [])
         if not isinstance(node, int) or not 0 <= node < len(nodes) or "mesh" not in nodes[node]:
-            raise FormatError("frameNodes entries must name nodes with a mesh", path=path,
-                              element=f"extensions.{VENDOR}.animation.frameNodes", index=k, value=node)
+            raise FormatError(
+                "frameNodes entries must name nodes with a mesh",
+                path=path,
+                element=f"extensions.{VENDOR}.animation.frameNodes",
+                index=k,
+                value=node,
+            )
         mesh = nodes[node]["mesh"]
         prim = _splat_primitive(doc, mesh)
         if prim is None:
-            raise FormatError("the frame node's mesh has no splat primitive", path=path, element=f"nodes[{node}]",
-                              value=mesh)
+            raise FormatError(
+                "the frame node's mesh has no splat primitive", path=path, element=f"nodes[{node}]", value=mesh
+            )
         f = decode_primitive(reader, prim, f"meshes[{mesh}].primitives")
         if f.count != base.count:
-            raise FormatError(f"frame {k} has {f.count} splats, the canonical mesh {base.count}", path=path,
-                              element=f"meshes[{mesh}]", value=f.count)
+            raise FormatError(
+                f"frame {k} has {f.count} splats, the canonical mesh {base.count}",
+                path=path,
+                element=f"meshes[{mesh}]",
+                value=f.count,
+            )
         fs = to_splats(f, path, f"meshes[{mesh}]")
         offsets.append((f.means.astype(np.float64) - base.means).astype(np.float32))
         quats.append(fs.quats)
@@ -334,8 +455,13 @@ def _read_flipbook(reader: AccessorReader, anim: dict[str, Any], base: Primitive
     where = f"extensions.{VENDOR}.animation"
     check_values(exact, "finite", path=path, element=where, attribute="frameTimes (or the frame nodes' keyframes)")
     if exact.size > 1 and not np.all(np.diff(exact) > 0):
-        raise FormatError("frame times must be strictly increasing", path=path, element=where,
-                          attribute="frameTimes", value=exact[:8].tolist())
+        raise FormatError(
+            "frame times must be strictly increasing",
+            path=path,
+            element=where,
+            attribute="frameTimes",
+            value=exact[:8].tolist(),
+        )
     return BakedMotion(
         times=exact,
         offsets=np.stack(offsets),
@@ -349,8 +475,9 @@ def _read_foreign(reader: AccessorReader) -> SplatAsset:
     doc, path = reader.doc, reader.path
     found = splat_nodes(doc, path)
     if not found:
-        raise FormatError("no node of the default scene has a KHR_gaussian_splatting primitive", path=path,
-                          element="scenes")
+        raise FormatError(
+            "no node of the default scene has a KHR_gaussian_splatting primitive", path=path, element="scenes"
+        )
     parts: list[SplatAsset] = []
     for node, world in found:
         mesh = doc["nodes"][node]["mesh"]
@@ -361,9 +488,12 @@ def _read_foreign(reader: AccessorReader) -> SplatAsset:
         base = decode_primitive(reader, prim, where)
         motion = _read_morph(reader, prim, base, node, where, None) if len(found) == 1 else None
         ext = prim["extensions"][KHR]
-        md = Metadata(name=doc["nodes"][node].get("name", "") or path.stem, frame=GLTF,
-                      color_space=ext.get("colorSpace", "srgb_rec709_display"),
-                      provenance={"generator": doc.get("asset", {}).get("generator", ""), "source": path.name})
+        md = Metadata(
+            name=doc["nodes"][node].get("name", "") or path.stem,
+            frame=GLTF,
+            color_space=ext.get("colorSpace", "srgb_rec709_display"),
+            provenance={"generator": doc.get("asset", {}).get("generator", ""), "source": path.name},
+        )
         if motion is not None:
             md = md.replace(fps=None)
         asset = SplatAsset(to_splats(base, path, f"meshes[{mesh}]"), motion, md)
@@ -371,18 +501,21 @@ def _read_foreign(reader: AccessorReader) -> SplatAsset:
             try:
                 asset = transform_asset(asset, world)
             except ValueError as exc:
-                raise FormatError(f"node transform cannot be applied to splats: {exc}", path=path,
-                                  element=f"nodes[{node}]") from exc
+                raise FormatError(
+                    f"node transform cannot be applied to splats: {exc}", path=path, element=f"nodes[{node}]"
+                ) from exc
         parts.append(asset)
     if len(parts) == 1:
         return parts[0]
     degrees = {p.splats.sh_degree for p in parts}
     if len(degrees) != 1:
-        raise FormatError(f"the scene's splat primitives have different SH degrees {sorted(degrees)}", path=path,
-                          element="meshes")
+        raise FormatError(
+            f"the scene's splat primitives have different SH degrees {sorted(degrees)}", path=path, element="meshes"
+        )
     cat = lambda name: np.concatenate([getattr(p.splats, name) for p in parts])  # noqa: E731
-    splats = Splats(means=cat("means"), quats=cat("quats"), scales=cat("scales"), opacities=cat("opacities"),
-                    sh=cat("sh"))
+    splats = Splats(
+        means=cat("means"), quats=cat("quats"), scales=cat("scales"), opacities=cat("opacities"), sh=cat("sh")
+    )
     return SplatAsset(splats, None, parts[0].metadata)
 
 
@@ -413,15 +546,20 @@ def read(path: Path, source_frame: bool = False, **options: Any) -> SplatAsset:
     except (KeyError, TypeError, AttributeError, IndexError, ValueError, ArithmeticError, RecursionError) as exc:
         # a JSON value of the wrong kind somewhere the checks do not look: still a located error
         text = " ".join(str(exc).split())[:200]
-        raise FormatError(f"malformed glTF structure ({type(exc).__name__}: {text})", path=path,
-                          element="json") from exc
+        raise FormatError(
+            f"malformed glTF structure ({type(exc).__name__}: {text})", path=path, element="json"
+        ) from exc
 
 
 def _read(path: Path, source_frame: bool) -> SplatAsset:
     doc, buffers = read_document(path)
     if not isinstance(doc.get("asset"), dict) or not str(doc["asset"].get("version", "")).startswith("2"):
-        raise FormatError("asset.version must be 2.x", path=path, element="asset",
-                          value=(doc.get("asset") or {}).get("version") if isinstance(doc.get("asset"), dict) else None)
+        raise FormatError(
+            "asset.version must be 2.x",
+            path=path,
+            element="asset",
+            value=(doc.get("asset") or {}).get("version") if isinstance(doc.get("asset"), dict) else None,
+        )
     for message in check_extensions(doc, path):
         warnings.warn(message, stacklevel=3)
     reader = AccessorReader(doc, buffers, path)

@@ -31,8 +31,9 @@ class ShColorStream:
         with_color: whether COLOR_0 is written at all.
     """
 
-    def __init__(self, sh: np.ndarray, opacities: np.ndarray, color_space: str, rotation: np.ndarray | None,
-                 with_color: bool) -> None:
+    def __init__(
+        self, sh: np.ndarray, opacities: np.ndarray, color_space: str, rotation: np.ndarray | None, with_color: bool
+    ) -> None:
         self.sh = sh
         self.opacities = opacities
         self.color_space = color_space
@@ -60,8 +61,7 @@ class ShColorStream:
             if self._colors is not None and self._colored == i:
                 # resumed once the chunk is written, so it is in cache. The DC band is never rotated
                 # (its sign is +1; a NaN's payload cannot reach COLOR_0), so ``out`` gives its values
-                color_fallback(out[:, 0, :], self.opacities[i : i + m], self.color_space,
-                               out=self._colors[i : i + m])
+                color_fallback(out[:, 0, :], self.opacities[i : i + m], self.color_space, out=self._colors[i : i + m])
                 self._colored = i + m
 
     def color_chunks(self) -> Iterator[np.ndarray]:

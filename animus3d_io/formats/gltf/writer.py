@@ -74,13 +74,20 @@ def _sh_accessors(b: DocumentBuilder, stream: ShColorStream) -> dict[str, int]:
     if k == 1:
         return {names[0]: b.accessor(np.ascontiguousarray(sh[:, 0, :]), vertex=True)}
     view = b.buffer_view(LazyBlock(stream.sh_nbytes, stream.sh_chunks), stride=k * 12, target=ARRAY_BUFFER)
-    return {name: b.accessor(sh, view=view, byte_offset=12 * i, count=sh.shape[0], components=3)
-            for i, name in enumerate(names)}
+    return {
+        name: b.accessor(sh, view=view, byte_offset=12 * i, count=sh.shape[0], components=3)
+        for i, name in enumerate(names)
+    }
 
 
 def _primitive_attributes(
-    b: DocumentBuilder, s: Splats, opts: GltfWriteOptions, color_space: str, shared: dict[str, int] | None = None,
-    sh_rotation: np.ndarray | None = None, quats_xyzw: np.ndarray | None = None,
+    b: DocumentBuilder,
+    s: Splats,
+    opts: GltfWriteOptions,
+    color_space: str,
+    shared: dict[str, int] | None = None,
+    sh_rotation: np.ndarray | None = None,
+    quats_xyzw: np.ndarray | None = None,
 ) -> _Base:
     """Accessors of one splat primitive; ``shared`` reuses accessors that do not change per frame.
 
@@ -126,8 +133,7 @@ def _color_accessor(b: DocumentBuilder, stream: ShColorStream) -> int:
 
 
 def _primitive(attrs: dict[str, int], color_space: str) -> dict[str, Any]:
-    return {"mode": 0, "attributes": dict(attrs),
-            "extensions": {KHR: {"kernel": "ellipse", "colorSpace": color_space}}}
+    return {"mode": 0, "attributes": dict(attrs), "extensions": {KHR: {"kernel": "ellipse", "colorSpace": color_space}}}
 
 
 def _align_signs(quats_xyzw: np.ndarray, first_ref: np.ndarray) -> np.ndarray:
@@ -156,13 +162,24 @@ def _time_accessor(b: DocumentBuilder, times: np.ndarray) -> tuple[int, float]:
     t32[late] = np.nextafter(t32[late], np.float32(-np.inf))
     if t32.size > 1 and not np.all(np.diff(t32) > 0):
         i = int(np.argmax(~(np.diff(t32) > 0)))
-        raise FormatError("frame times collide in float32; glTF keyframe times must strictly increase",
-                          element="motion.times", index=i + 1, value=float(times[i + 1]))
+        raise FormatError(
+            "frame times collide in float32; glTF keyframe times must strictly increase",
+            element="motion.times",
+            index=i + 1,
+            value=float(times[i + 1]),
+        )
     return b.accessor(t32, min_max=True), shift
 
 
-def _write_morph(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWriteOptions, color_space: str,
-                 node: dict[str, Any], sh_rotation: np.ndarray | None) -> dict[str, Any]:
+def _write_morph(
+    b: DocumentBuilder,
+    s: Splats,
+    m: BakedMotion,
+    opts: GltfWriteOptions,
+    color_space: str,
+    node: dict[str, Any],
+    sh_rotation: np.ndarray | None,
+) -> dict[str, Any]:
     base = _primitive_attributes(b, s, opts, color_space, sh_rotation=sh_rotation)
     prim = _primitive(base.attrs, color_space)
     t = m.num_frames
@@ -180,22 +197,37 @@ def _write_morph(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWriteO
     prim["targets"] = targets
     weights0 = [0.0] * t
     weights0[0] = 1.0
-    mesh = b.add_mesh({"name": node.get("name", "splats"), "primitives": [prim], "weights": weights0,
-                       "extras": {"targetNames": [f"frame_{k:04d}" for k in range(t)]}})
+    mesh = b.add_mesh(
+        {
+            "name": node.get("name", "splats"),
+            "primitives": [prim],
+            "weights": weights0,
+            "extras": {"targetNames": [f"frame_{k:04d}" for k in range(t)]},
+        }
+    )
     node["mesh"] = mesh
     node_index = b.add_node(node)
     times, shift = _time_accessor(b, m.times)
     weights = b.accessor(np.eye(t, dtype=np.float32).reshape(-1))
-    anim = b.add_animation({
-        "name": "motion",
-        "samplers": [{"input": times, "output": weights, "interpolation": "LINEAR"}],
-        "channels": [{"sampler": 0, "target": {"node": node_index, "path": "weights"}}],
-    })
+    anim = b.add_animation(
+        {
+            "name": "motion",
+            "samplers": [{"input": times, "output": weights, "interpolation": "LINEAR"}],
+            "channels": [{"sampler": 0, "target": {"node": node_index, "path": "weights"}}],
+        }
+    )
     return {"mode": "morph", "node": node_index, "mesh": mesh, "animation": anim, "timeShift": shift}
 
 
-def _write_flipbook(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWriteOptions, color_space: str,
-                    node: dict[str, Any], sh_rotation: np.ndarray | None) -> dict[str, Any]:
+def _write_flipbook(
+    b: DocumentBuilder,
+    s: Splats,
+    m: BakedMotion,
+    opts: GltfWriteOptions,
+    color_space: str,
+    node: dict[str, Any],
+    sh_rotation: np.ndarray | None,
+) -> dict[str, Any]:
     base = _primitive_attributes(b, s, opts, color_space, sh_rotation=sh_rotation)
     canonical_mesh = b.add_mesh({"name": "canonical", "primitives": [_primitive(base.attrs, color_space)]})
     shared = {k: v for k, v in base.attrs.items() if k not in ("POSITION",)}
@@ -222,8 +254,14 @@ def _write_flipbook(b: DocumentBuilder, s: Splats, m: BakedMotion, opts: GltfWri
     node["children"] = frame_nodes
     root = b.add_node(node)
     anim = b.add_animation({"name": "motion", "samplers": samplers, "channels": channels})
-    return {"mode": "flipbook", "node": root, "canonicalMesh": canonical_mesh, "frameNodes": frame_nodes,
-            "animation": anim, "timeShift": shift}
+    return {
+        "mode": "flipbook",
+        "node": root,
+        "canonicalMesh": canonical_mesh,
+        "frameNodes": frame_nodes,
+        "animation": anim,
+        "timeShift": shift,
+    }
 
 
 def _field_parts(asset: SplatAsset) -> tuple[Any, np.ndarray] | None:
@@ -232,10 +270,21 @@ def _field_parts(asset: SplatAsset) -> tuple[Any, np.ndarray] | None:
     return None if view is None else (view.field, view.matrix())
 
 
-def _vendor(b: DocumentBuilder, asset: SplatAsset, rub: SplatAsset, source_frame: str,
-            animation: dict[str, Any] | None, baked: BakedMotion | None, splats: Splats) -> dict[str, Any]:
-    ext: dict[str, Any] = {"version": VENDOR_VERSION, "metadata": rub.metadata.to_json(), "sourceFrame": source_frame,
-                           "shDegree": splats.sh_degree}
+def _vendor(
+    b: DocumentBuilder,
+    asset: SplatAsset,
+    rub: SplatAsset,
+    source_frame: str,
+    animation: dict[str, Any] | None,
+    baked: BakedMotion | None,
+    splats: Splats,
+) -> dict[str, Any]:
+    ext: dict[str, Any] = {
+        "version": VENDOR_VERSION,
+        "metadata": rub.metadata.to_json(),
+        "sourceFrame": source_frame,
+        "shDegree": splats.sh_degree,
+    }
     if animation is not None and baked is not None:
         animation = dict(animation)
         animation["frameTimes"] = [float(t) for t in baked.times]
@@ -248,8 +297,12 @@ def _vendor(b: DocumentBuilder, asset: SplatAsset, rub: SplatAsset, source_frame
         for name, arr in splats.extras.items():
             a = np.ascontiguousarray(arr)
             if a.dtype.kind not in "biuf":
-                raise FormatError("only numeric or boolean extras can be stored", element="splats.extras",
-                                  attribute=name, value=str(a.dtype))
+                raise FormatError(
+                    "only numeric or boolean extras can be stored",
+                    element="splats.extras",
+                    attribute=name,
+                    value=str(a.dtype),
+                )
             a = a.astype(a.dtype.newbyteorder("<"))
             extras[name] = {"bufferView": b.buffer_view(a), "dtype": a.dtype.str, "shape": list(a.shape)}
         ext["extras"] = extras
@@ -262,8 +315,11 @@ def _vendor(b: DocumentBuilder, asset: SplatAsset, rub: SplatAsset, source_frame
         for name, arr in field.arrays.items():
             a = np.ascontiguousarray(arr, dtype="<f4")
             arrays[name] = {"bufferView": b.buffer_view(a), "shape": list(a.shape)}
-        ext["motionField"] = {"config": json.loads(json.dumps(field.config.to_json())), "arrays": arrays,
-                              "matrix": [float(v) for v in matrix.reshape(-1)]}
+        ext["motionField"] = {
+            "config": json.loads(json.dumps(field.config.to_json())),
+            "arrays": arrays,
+            "matrix": [float(v) for v in matrix.reshape(-1)],
+        }
     return ext
 
 
@@ -317,8 +373,9 @@ def write(asset: SplatAsset, path: Path, stage: Any, **options: Any) -> None:
     b.doc["extensionsUsed"] = [KHR, VENDOR]
     node: dict[str, Any] = {"name": rub.metadata.name or path.stem}
     if baked is None:
-        attrs = _primitive_attributes(b, splats, opts, color_space, sh_rotation=sh_rotation,
-                                      quats_xyzw=quats_xyzw).attrs
+        attrs = _primitive_attributes(
+            b, splats, opts, color_space, sh_rotation=sh_rotation, quats_xyzw=quats_xyzw
+        ).attrs
         node["mesh"] = b.add_mesh({"name": node["name"], "primitives": [_primitive(attrs, color_space)]})
         node_index = b.add_node(node)
         animation = None

@@ -147,11 +147,17 @@ def read_points(prim: Usd.Prim, color_space: str, source: str) -> tuple[Splats, 
         n = means.shape[0]
         widths = _vertex_array(attrs["widths"][0], "float[]", time)
         if widths is None or widths.shape[0] != n:
-            widths = np.full(n, DEFAULT_WIDTH, np.float32) if widths is None or widths.shape[0] != 1 else \
-                np.full(n, widths[0], np.float32)
+            widths = (
+                np.full(n, DEFAULT_WIDTH, np.float32)
+                if widths is None or widths.shape[0] != 1
+                else np.full(n, widths[0], np.float32)
+            )
         color = _vertex_array(attrs["color"][0], "color3f[]", time)
-        dc = np.zeros((n, 3), np.float32) if color is None or color.shape[0] != n else \
-            dc_from_display_colors(color, color_space)
+        dc = (
+            np.zeros((n, 3), np.float32)
+            if color is None or color.shape[0] != n
+            else dc_from_display_colors(color, color_space)
+        )
         opacity = _vertex_array(attrs["opacity"][0], "float[]", time)
         opacities = np.ones(n, np.float32) if opacity is None or opacity.shape[0] != n else opacity
         quats = np.zeros((n, 4), np.float32)
@@ -167,8 +173,13 @@ def read_points(prim: Usd.Prim, color_space: str, source: str) -> tuple[Splats, 
     frames = [at(Usd.TimeCode(c)) for c in codes]
     for code, frame in zip(codes, frames):
         if frame.count != canonical.count:
-            raise FormatError(f"at time code {code}: {frame.count} points, but the prim has {canonical.count}",
-                              path=source, element=str(prim.GetPath()), attribute="points", value=frame.count)
+            raise FormatError(
+                f"at time code {code}: {frame.count} points, but the prim has {canonical.count}",
+                path=source,
+                element=str(prim.GetPath()),
+                attribute="points",
+                value=frame.count,
+            )
     animated_scales = bool(attrs["widths"][0]) and attrs["widths"][0].GetNumTimeSamples() > 0
     animated_alpha = bool(attrs["opacity"][0]) and attrs["opacity"][0].GetNumTimeSamples() > 0
     motion = BakedMotion(

@@ -58,9 +58,7 @@ def write_field(prim: Usd.Prim, view: FieldView) -> None:
     prim.CreateAttribute(FIELD_CONFIG, Sdf.ValueTypeNames.String, False, uniform).Set(config)
     prim.CreateAttribute(FIELD_VERSION, Sdf.ValueTypeNames.Int, False, uniform).Set(FIELD_ENCODING_VERSION)
     names = list(field.arrays)
-    prim.CreateAttribute(FIELD_ARRAY_NAMES, Sdf.ValueTypeNames.StringArray, False, uniform).Set(
-        Vt.StringArray(names)
-    )
+    prim.CreateAttribute(FIELD_ARRAY_NAMES, Sdf.ValueTypeNames.StringArray, False, uniform).Set(Vt.StringArray(names))
     used: set[str] = set()
     for name in names:
         array = np.asarray(field.arrays[name])
@@ -103,8 +101,12 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
     where = str(prim.GetPath())
     text = prim.GetAttribute(FIELD_CONFIG).Get()
     if not isinstance(text, str):
-        raise FormatError(f"the motion-field config must be a JSON string, not {type(text).__name__}", path=source,
-                          element=where, attribute=FIELD_CONFIG)
+        raise FormatError(
+            f"the motion-field config must be a JSON string, not {type(text).__name__}",
+            path=source,
+            element=where,
+            attribute=FIELD_CONFIG,
+        )
     data = json_loads(text, path=source, what="motion-field config", element=where, attribute=FIELD_CONFIG)
     config = config_from_json(data, source, FIELD_CONFIG)
     attrs: list[tuple[str, str, Usd.Attribute, tuple[int, ...] | None]] = []
@@ -113,9 +115,13 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
         if not full.startswith(FIELD_ARRAY_PREFIX):
             continue
         if attr.GetTypeName() != Sdf.ValueTypeNames.FloatArray:
-            raise FormatError(f"type {str(attr.GetTypeName())!r}: motion-field arrays are float[]", path=source,
-                              element=where, attribute=full)
-        name = attr.GetCustomDataByKey(KEY_NAME) or full[len(FIELD_ARRAY_PREFIX):]
+            raise FormatError(
+                f"type {str(attr.GetTypeName())!r}: motion-field arrays are float[]",
+                path=source,
+                element=where,
+                attribute=full,
+            )
+        name = attr.GetCustomDataByKey(KEY_NAME) or full[len(FIELD_ARRAY_PREFIX) :]
         shape_value = attr.GetCustomDataByKey(KEY_SHAPE)
         shape = _recorded_shape(shape_value, source, where, full)
         attrs.append((str(name), full, attr, shape))
@@ -127,15 +133,25 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
         flat = from_vt(attr.Get(), "float[]")
         shape = recorded_shape if recorded_shape is not None else (flat.size,)
         if math.prod(shape) != flat.size:
-            raise FormatError(f"holds {flat.size} floats but its recorded shape {list(shape)} needs "
-                              f"{math.prod(shape)}", path=source, element=where, attribute=full, value=flat.size)
+            raise FormatError(
+                f"holds {flat.size} floats but its recorded shape {list(shape)} needs {math.prod(shape)}",
+                path=source,
+                element=where,
+                attribute=full,
+                value=flat.size,
+            )
         arrays[name] = np.array(flat, dtype=np.float32).reshape(shape)
     expected = prim.GetAttribute(FIELD_ARRAY_NAMES).Get() if prim.GetAttribute(FIELD_ARRAY_NAMES) else None
     if expected is not None:
         missing = [n for n in expected if n not in arrays]
         if missing:
-            raise FormatError("motion-field array listed in arrayNames is missing", path=source, element=where,
-                              attribute=FIELD_ARRAY_PREFIX + identifier(missing[0]), value=missing[0])
+            raise FormatError(
+                "motion-field array listed in arrayNames is missing",
+                path=source,
+                element=where,
+                attribute=FIELD_ARRAY_PREFIX + identifier(missing[0]),
+                value=missing[0],
+            )
         arrays = {n: arrays[n] for n in expected}
     check_parameter_count(config, {k: a.shape for k, a in arrays.items()}, source, FIELD_CONFIG)
     field = field_module.MotionField(config, arrays, source=source)
@@ -159,6 +175,11 @@ def _recorded_shape(value: Any, source: str, where: str, attribute: str) -> tupl
     except TypeError:
         shape = None
     if shape is None or len(shape) > 8 or not all(isinstance(d, int) and 0 <= d < 2**31 for d in shape):
-        raise FormatError(f"customData {KEY_SHAPE!r} must be a list of at most 8 non-negative integers", path=source,
-                          element=where, attribute=attribute, value=value)
+        raise FormatError(
+            f"customData {KEY_SHAPE!r} must be a list of at most 8 non-negative integers",
+            path=source,
+            element=where,
+            attribute=attribute,
+            value=value,
+        )
     return shape

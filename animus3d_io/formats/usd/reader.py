@@ -80,8 +80,11 @@ def open_stage(path: Path) -> Usd.Stage:
         bad = first_non_utf8(path) if UNDECODABLE in text else None
         if bad is not None:
             line, offset, byte = bad
-            raise FormatError(f"USD cannot open the file: line {line}: byte 0x{byte:02x} at offset {offset} is "
-                              "not UTF-8; a usda layer is UTF-8 text", path=path) from exc
+            raise FormatError(
+                f"USD cannot open the file: line {line}: byte 0x{byte:02x} at offset {offset} is "
+                "not UTF-8; a usda layer is UTF-8 text",
+                path=path,
+            ) from exc
         raise FormatError(f"USD cannot open the file ({detail})", path=path) from exc
     if stage is None:
         raise FormatError("USD cannot open the file", path=path)
@@ -113,12 +116,14 @@ def guarded(path: Path, element: str | None, func: Any, *args: Any) -> Any:
     except FormatError:
         raise
     except Tf.ErrorException as exc:
-        raise FormatError(f"USD failed while reading the stage's values: {tf_message(exc)}", path=path,
-                          element=element) from exc
+        raise FormatError(
+            f"USD failed while reading the stage's values: {tf_message(exc)}", path=path, element=element
+        ) from exc
     except _RAW_ERRORS as exc:
         text = " ".join(str(exc).split())[:200]
-        raise FormatError(f"a value of the wrong type or size ({type(exc).__name__}: {text})", path=path,
-                          element=element) from exc
+        raise FormatError(
+            f"a value of the wrong type or size ({type(exc).__name__}: {text})", path=path, element=element
+        ) from exc
 
 
 def splat_prims(stage: Usd.Stage) -> list[Usd.Prim]:
@@ -147,8 +152,11 @@ def choose_prim(stage: Usd.Stage, path: Path, prim_path: str | None) -> Usd.Prim
         prim = stage.GetPrimAtPath(prim_path)
         if not prim or prim.GetTypeName() not in (L.SPLAT_TYPE, L.POINTS_TYPE):
             known = [str(p.GetPath()) for p in splat_prims(stage)]
-            raise FormatError(f"no ParticleField3DGaussianSplat or Points prim there; splat prims: {known}",
-                              path=path, element=prim_path)
+            raise FormatError(
+                f"no ParticleField3DGaussianSplat or Points prim there; splat prims: {known}",
+                path=path,
+                element=prim_path,
+            )
         return prim
     prims = splat_prims(stage)
     if prims:
@@ -157,8 +165,11 @@ def choose_prim(stage: Usd.Stage, path: Path, prim_path: str | None) -> Usd.Prim
             under = [p for p in prims if p.GetPath().HasPrefix(default.GetPath())]
             prims = under + [p for p in prims if p not in under]
         if len(prims) > 1:
-            warnings.warn(f"{path}: {len(prims)} splat prims ({', '.join(str(p.GetPath()) for p in prims)}); "
-                          f"reading {prims[0].GetPath()} (pass prim_path=… to choose)", stacklevel=5)
+            warnings.warn(
+                f"{path}: {len(prims)} splat prims ({', '.join(str(p.GetPath()) for p in prims)}); "
+                f"reading {prims[0].GetPath()} (pass prim_path=… to choose)",
+                stacklevel=5,
+            )
         return prims[0]
     points = points_prims(stage)
     if points:
@@ -192,8 +203,12 @@ class _Attr:
             raise FormatError("missing", path=self.path, element=self.where, attribute=self.name)
         value = self.attr.Get(time)
         if not isinstance(value, self.vt_class):  # a layer can author another type than the schema's
-            raise FormatError(f"holds a {type(value).__name__}, not the {self.type_name} the schema defines",
-                              path=self.path, element=self.where, attribute=self.name)
+            raise FormatError(
+                f"holds a {type(value).__name__}, not the {self.type_name} the schema defines",
+                path=self.path,
+                element=self.where,
+                attribute=self.name,
+            )
         return np.asarray(from_vt(value, self.type_name), np.float32)
 
     def canonical(self) -> np.ndarray:
@@ -203,24 +218,40 @@ class _Attr:
 def _check_count(array: np.ndarray, n: int, attr: _Attr, where: str, path: Path, code: Any) -> None:
     if array.shape[0] != n:
         at = "the default time" if code is None else f"time code {code}"
-        raise FormatError(f"at {at}: {array.shape[0]} entries, but positions holds N={n}",
-                          path=path, element=where, attribute=attr.name, value=array.shape[0])
+        raise FormatError(
+            f"at {at}: {array.shape[0]} entries, but positions holds N={n}",
+            path=path,
+            element=where,
+            attribute=attr.name,
+            value=array.shape[0],
+        )
 
 
 def _sh_degree(prim: Usd.Prim, where: str, path: Path) -> int:
     attr = prim.GetAttribute(L.SH_DEGREE)
     if attr and attr.GetNumTimeSamples() > 0:
-        raise FormatError(f"the SH degree is uniform but has {attr.GetNumTimeSamples()} time samples",
-                          path=path, element=where, attribute=L.SH_DEGREE, value=list(attr.GetTimeSamples())[:4])
+        raise FormatError(
+            f"the SH degree is uniform but has {attr.GetNumTimeSamples()} time samples",
+            path=path,
+            element=where,
+            attribute=L.SH_DEGREE,
+            value=list(attr.GetTimeSamples())[:4],
+        )
     degree = attr.Get() if attr else None
     if degree is None:
         degree = 3  # the schema's fallback
     if not isinstance(degree, int) or isinstance(degree, bool):
-        raise FormatError(f"must be an int, not {type(degree).__name__}", path=path, element=where,
-                          attribute=L.SH_DEGREE, value=degree)
+        raise FormatError(
+            f"must be an int, not {type(degree).__name__}",
+            path=path,
+            element=where,
+            attribute=L.SH_DEGREE,
+            value=degree,
+        )
     if int(degree) not in (0, 1, 2, 3):
-        raise FormatError("SH degree must be 0, 1, 2 or 3", path=path, element=where, attribute=L.SH_DEGREE,
-                          value=int(degree))
+        raise FormatError(
+            "SH degree must be 0, 1, 2 or 3", path=path, element=where, attribute=L.SH_DEGREE, value=int(degree)
+        )
     return int(degree)
 
 
@@ -236,17 +267,24 @@ def _read_sh(prim: Usd.Prim, n: int, where: str, path: Path) -> np.ndarray:
     return sh
 
 
-def _sh_sample(attr: _Attr, flat: np.ndarray, n: int, k: int, degree: int, where: str, path: Path,
-               code: float | None) -> np.ndarray:
+def _sh_sample(
+    attr: _Attr, flat: np.ndarray, n: int, k: int, degree: int, where: str, path: Path, code: float | None
+) -> np.ndarray:
     """One SH value (the canonical, or one time sample) as ``[N, K, 3]``: N·K finite coefficients."""
     at = "" if code is None else f"at time code {code:g}: "
     if flat.shape[0] != n * k:
-        raise FormatError(f"{at}SH array holds {flat.shape[0]} coefficients; N·(d+1)² = {n}·{k} = {n * k} "
-                          f"for N={n} and degree {degree}", path=path, element=where, attribute=attr.name,
-                          value=flat.shape[0])
+        raise FormatError(
+            f"{at}SH array holds {flat.shape[0]} coefficients; N·(d+1)² = {n}·{k} = {n * k} "
+            f"for N={n} and degree {degree}",
+            path=path,
+            element=where,
+            attribute=attr.name,
+            value=flat.shape[0],
+        )
     sh = flat.reshape(n, k, 3)
-    check_values(sh, "finite", path=path, element=where, attribute=attr.name,
-                 at="" if code is None else f"time code {code:g}")
+    check_values(
+        sh, "finite", path=path, element=where, attribute=attr.name, at="" if code is None else f"time code {code:g}"
+    )
     return sh
 
 
@@ -266,10 +304,12 @@ def _check_sh_samples(attr: _Attr, sh: np.ndarray, n: int, k: int, degree: int, 
             worst = max(worst, float(np.abs(sample.astype(np.float64) - sh).max()))
     if differ:
         kept = "default value" if attr.has_default else f"first time sample (time code {attr.codes[0]:g})"
-        warnings.warn(f"{path}: {where}: {attr.name} is time-sampled and {len(differ)} of {len(attr.codes)} "
-                      f"samples differ from its {kept} (first at time code {differ[0]:g}, by up to {worst:.4g}); "
-                      f"a baked motion holds no per-frame colour, so every frame keeps the SH of the {kept}",
-                      stacklevel=8)
+        warnings.warn(
+            f"{path}: {where}: {attr.name} is time-sampled and {len(differ)} of {len(attr.codes)} "
+            f"samples differ from its {kept} (first at time code {differ[0]:g}, by up to {worst:.4g}); "
+            f"a baked motion holds no per-frame colour, so every frame keeps the SH of the {kept}",
+            stacklevel=8,
+        )
 
 
 def _read_extras(prim: Usd.Prim, n: int, where: str, path: Path) -> dict[str, np.ndarray]:
@@ -278,7 +318,7 @@ def _read_extras(prim: Usd.Prim, n: int, where: str, path: Path) -> dict[str, np
         full = attr.GetName()
         if not full.startswith(L.EXTRAS_PREFIX):
             continue
-        name = str(attr.GetCustomDataByKey(L.KEY_NAME) or full[len(L.EXTRAS_PREFIX):])
+        name = str(attr.GetCustomDataByKey(L.KEY_NAME) or full[len(L.EXTRAS_PREFIX) :])
         dtype = np.dtype(str(attr.GetCustomDataByKey(L.KEY_DTYPE) or "<f4"))
         shape_value = attr.GetCustomDataByKey(L.KEY_SHAPE)
         type_name = str(attr.GetTypeName())
@@ -287,8 +327,13 @@ def _read_extras(prim: Usd.Prim, n: int, where: str, path: Path) -> dict[str, np
             flat = np.frombuffer(flat.tobytes(), dtype)
         shape = tuple(int(s) for s in shape_value) if shape_value is not None else (flat.size,)
         if int(np.prod(shape)) != flat.size or (shape and shape[0] != n):
-            raise FormatError(f"holds {flat.size} values, which does not fit its recorded shape {list(shape)} "
-                              f"with N={n}", path=path, element=where, attribute=full, value=flat.size)
+            raise FormatError(
+                f"holds {flat.size} values, which does not fit its recorded shape {list(shape)} with N={n}",
+                path=path,
+                element=where,
+                attribute=full,
+                value=flat.size,
+            )
         extras[name] = np.array(flat, dtype=dtype).reshape(shape)
     return extras
 
@@ -315,25 +360,40 @@ def _metadata(stage: Usd.Stage, prim: Usd.Prim, info: dict[str, Any], animated: 
     if stored:
         where, key = str(prim.GetPath()), f"customData:{L.NAMESPACE}:metadata"
         if not isinstance(stored, str):
-            raise FormatError(f"our metadata must be a JSON string, not {type(stored).__name__}", path=source,
-                              element=where, attribute=key)
+            raise FormatError(
+                f"our metadata must be a JSON string, not {type(stored).__name__}",
+                path=source,
+                element=where,
+                attribute=key,
+            )
         data = json_loads(stored, path=source, what="our metadata JSON", element=where, attribute=key)
         try:
             md = Metadata.from_json(data)
         except (ValueError, TypeError, KeyError, AttributeError, IndexError) as exc:
-            raise FormatError(f"our metadata JSON is unreadable ({exc})", path=source, element=str(prim.GetPath()),
-                              attribute=f"customData:{L.NAMESPACE}:metadata", value=str(stored)[:60]) from exc
+            raise FormatError(
+                f"our metadata JSON is unreadable ({exc})",
+                path=source,
+                element=str(prim.GetPath()),
+                attribute=f"customData:{L.NAMESPACE}:metadata",
+                value=str(stored)[:60],
+            ) from exc
         check_metadata(md, path=source, element=where, attribute=key)
         keep_frame = md.frame.up_axis == frame.up_axis
         return md.replace(frame=md.frame if keep_frame else frame, meters_per_unit=mpu)
     name = prim.GetParent().GetName() if prim.GetParent() and not prim.GetParent().IsPseudoRoot() else prim.GetName()
     fps = tcps if animated else None
-    return Metadata(name=name, fps=fps, frame=frame, meters_per_unit=mpu,
-                    provenance={"source": str(source.name), "prim": str(prim.GetPath())})
+    return Metadata(
+        name=name,
+        fps=fps,
+        frame=frame,
+        meters_per_unit=mpu,
+        provenance={"source": str(source.name), "prim": str(prim.GetPath())},
+    )
 
 
-def _checked(name: str, attr: _Attr, value: np.ndarray, n: int, where: str, path: Path,
-             code: float | None) -> np.ndarray:
+def _checked(
+    name: str, attr: _Attr, value: np.ndarray, n: int, where: str, path: Path, code: float | None
+) -> np.ndarray:
     """One per-splat array (its canonical value, or one time sample): N rows, values that pass its check."""
     _check_count(value, n, attr, where, path, code)
     at = "" if code is None else f"time code {code:g}"
@@ -348,8 +408,9 @@ def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | 
     attrs = {name: _Attr(prim, name, path) for name in L.PER_SPLAT}
     pos = attrs[L.POSITIONS]
     if not pos.present:
-        raise FormatError("the splat prim has no positions (nor positionsh)", path=path, element=where,
-                          attribute=L.POSITIONS)
+        raise FormatError(
+            "the splat prim has no positions (nor positionsh)", path=path, element=where, attribute=L.POSITIONS
+        )
     canonical = {name: a.canonical() for name, a in attrs.items() if a.present}
     n = canonical[L.POSITIONS].shape[0]
     defaults = {
@@ -357,21 +418,35 @@ def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | 
         L.SCALES: np.ones((n, 3), np.float32),
         L.OPACITIES: np.ones(n, np.float32),
     }
-    values = {name: _checked(name, attrs[name], canonical[name], n, where, path, None) if name in canonical
-              else defaults[name] for name in attrs}
+    values = {
+        name: _checked(name, attrs[name], canonical[name], n, where, path, None)
+        if name in canonical
+        else defaults[name]
+        for name in attrs
+    }
     splats = Splats(
-        means=values[L.POSITIONS], quats=values[L.ORIENTATIONS], scales=values[L.SCALES],
-        opacities=values[L.OPACITIES], sh=_read_sh(prim, n, where, path), extras=_read_extras(prim, n, where, path),
+        means=values[L.POSITIONS],
+        quats=values[L.ORIENTATIONS],
+        scales=values[L.SCALES],
+        opacities=values[L.OPACITIES],
+        sh=_read_sh(prim, n, where, path),
+        extras=_read_extras(prim, n, where, path),
     )
     codes = sorted({c for a in attrs.values() for c in a.codes})
     if not codes:
         return splats, None
     # each attribute's value at every code: its own samples (each must hold N valid entries) and the
     # values USD interpolates or holds between them
-    per_frame = {name: [_checked(name, a, a.value(Usd.TimeCode(code)), n, where, path, code) for code in codes]
-                 for name, a in attrs.items() if a.codes}
-    offsets = (np.stack(per_frame[L.POSITIONS]).astype(np.float64) - splats.means.astype(np.float64)[None]
-               if L.POSITIONS in per_frame else np.zeros((len(codes), n, 3)))
+    per_frame = {
+        name: [_checked(name, a, a.value(Usd.TimeCode(code)), n, where, path, code) for code in codes]
+        for name, a in attrs.items()
+        if a.codes
+    }
+    offsets = (
+        np.stack(per_frame[L.POSITIONS]).astype(np.float64) - splats.means.astype(np.float64)[None]
+        if L.POSITIONS in per_frame
+        else np.zeros((len(codes), n, 3))
+    )
     motion = BakedMotion(
         times=np.asarray(codes, np.float64),
         offsets=offsets,
@@ -385,9 +460,11 @@ def _read_splat_prim(prim: Usd.Prim, path: Path) -> tuple[Splats, BakedMotion | 
 def _check_points(splats: Splats, motion: BakedMotion | None, codes: list[float], where: str, path: Path) -> None:
     """The value checks of a Points prim read as splats (its own attribute names in the messages)."""
     arrays: list[tuple[str, str, np.ndarray, float | None]] = [
-              ("points", "finite", splats.means, None), ("widths", "scale", splats.scales, None),
-              ("primvars:displayOpacity", "opacity", splats.opacities, None),
-              ("primvars:displayColor", "finite", splats.sh[:, 0], None)]
+        ("points", "finite", splats.means, None),
+        ("widths", "scale", splats.scales, None),
+        ("primvars:displayOpacity", "opacity", splats.opacities, None),
+        ("primvars:displayColor", "finite", splats.sh[:, 0], None),
+    ]
     if motion is not None:
         for k, code in enumerate(codes):
             arrays.append(("points", "finite", motion.offsets[k], code))
@@ -396,26 +473,38 @@ def _check_points(splats: Splats, motion: BakedMotion | None, codes: list[float]
             if motion.opacities is not None:
                 arrays.append(("primvars:displayOpacity", "opacity", motion.opacities[k], code))
     for attribute, kind, values, at_code in arrays:
-        check_values(values, kind, path=path, element=where, attribute=attribute,
-                     at="" if at_code is None else f"time code {at_code:g}")
+        check_values(
+            values,
+            kind,
+            path=path,
+            element=where,
+            attribute=attribute,
+            at="" if at_code is None else f"time code {at_code:g}",
+        )
 
 
 def _stage_rates(stage: Usd.Stage, path: Path) -> tuple[float, float]:
     """``(timeCodesPerSecond, metersPerUnit)``, positive and finite (a time-code rate of 0 reads as 24, as before)."""
     tcps = float(stage.GetTimeCodesPerSecond())
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
-    for name, value, ok in (("timeCodesPerSecond", tcps, np.isfinite(tcps) and tcps >= 0),
-                            ("metersPerUnit", mpu, np.isfinite(mpu) and mpu > 0)):
+    for name, value, ok in (
+        ("timeCodesPerSecond", tcps, np.isfinite(tcps) and tcps >= 0),
+        ("metersPerUnit", mpu, np.isfinite(mpu) and mpu > 0),
+    ):
         if not ok:
-            raise FormatError("must be a positive, finite number", path=path, element="layer metadata",
-                              attribute=name, value=value)
+            raise FormatError(
+                "must be a positive, finite number", path=path, element="layer metadata", attribute=name, value=value
+            )
     return tcps or 24.0, mpu
 
 
 def _world_matrix(prim: Usd.Prim) -> np.ndarray | None:
     """``[4, 4]`` column-vector local-to-world matrix, or None when it is the identity."""
-    m = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()) if prim.IsA(UsdGeom.Xformable) \
+    m = (
+        UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+        if prim.IsA(UsdGeom.Xformable)
         else Gf.Matrix4d(1.0)
+    )
     arr = np.array(m, dtype=np.float64).T  # USD matrices act on row vectors
     return None if np.allclose(arr, np.eye(4), atol=0.0) else arr
 
@@ -468,14 +557,23 @@ def _read_opened(stage: Usd.Stage, prim: Usd.Prim, path: Path, bake_xform: bool)
         splats, motion, codes = read_points(prim, color_space, str(path))
         _check_points(splats, motion, codes, str(prim.GetPath()), path)
         if motion is not None:
-            motion = BakedMotion(times=np.asarray(codes, np.float64) / tcps, offsets=motion.offsets,
-                                 scales=motion.scales, opacities=motion.opacities)
+            motion = BakedMotion(
+                times=np.asarray(codes, np.float64) / tcps,
+                offsets=motion.offsets,
+                scales=motion.scales,
+                opacities=motion.opacities,
+            )
         metadata = _metadata(stage, prim, {}, motion is not None, path)
         return SplatAsset(splats=splats, motion=motion, metadata=metadata)
     splats, motion = _read_splat_prim(prim, path)
     if motion is not None:
-        motion = BakedMotion(times=_times(prim, list(motion.times), tcps), offsets=motion.offsets,
-                             quats=motion.quats, scales=motion.scales, opacities=motion.opacities)
+        motion = BakedMotion(
+            times=_times(prim, list(motion.times), tcps),
+            offsets=motion.offsets,
+            quats=motion.quats,
+            scales=motion.scales,
+            opacities=motion.opacities,
+        )
     metadata = _metadata(stage, prim, info, motion is not None, path)
     result_motion: Any = motion
     if has_field(prim):
@@ -484,19 +582,31 @@ def _read_opened(stage: Usd.Stage, prim: Usd.Prim, path: Path, bake_xform: bool)
     matrix = _world_matrix(prim)
     if matrix is not None:
         if not bake_xform:
-            warnings.warn(f"{path}: {prim.GetPath()} has a non-identity parent transform, which is ignored "
-                          "(pass bake_xform=True to apply it)", stacklevel=5)
+            warnings.warn(
+                f"{path}: {prim.GetPath()} has a non-identity parent transform, which is ignored "
+                "(pass bake_xform=True to apply it)",
+                stacklevel=5,
+            )
         else:
             if _time_varying_xform(prim):
-                raise FormatError("the transform is time-varying; bake_xform applies only a fixed transform",
-                                  path=path, element=str(prim.GetPath()), attribute="xformOpOrder")
+                raise FormatError(
+                    "the transform is time-varying; bake_xform applies only a fixed transform",
+                    path=path,
+                    element=str(prim.GetPath()),
+                    attribute="xformOpOrder",
+                )
             from ...transforms import transform_asset
 
             try:
                 asset = transform_asset(asset, matrix)
             except ValueError as exc:
-                raise FormatError(f"cannot bake the transform: {exc}", path=path, element=str(prim.GetPath()),
-                                  attribute="xformOpOrder", value=matrix.round(6).tolist()) from exc
+                raise FormatError(
+                    f"cannot bake the transform: {exc}",
+                    path=path,
+                    element=str(prim.GetPath()),
+                    attribute="xformOpOrder",
+                    value=matrix.round(6).tolist(),
+                ) from exc
     return asset
 
 
@@ -517,16 +627,20 @@ def _describe(stage: Usd.Stage, path: Path) -> dict[str, str]:
         animated = sorted({a.name for a in (_Attr(prim, nm, path) for nm in L.PER_SPLAT) if a.codes})
         extra = " + motion field" if has_field(prim) else ""
         precision = "half" if pos.name.endswith(L.HALF_SUFFIX) else "float"
-        out[f"usd splat prim {i}"] = (f"{prim.GetPath()}: N={n}, SH degree {degree}, {precision}, "
-                                      f"time-sampled: {', '.join(animated) or 'none'}{extra}")
+        out[f"usd splat prim {i}"] = (
+            f"{prim.GetPath()}: N={n}, SH degree {degree}, {precision}, "
+            f"time-sampled: {', '.join(animated) or 'none'}{extra}"
+        )
     if not prims:
         out["usd splat prims"] = "none"
     pts = points_prims(stage)
     out["usd points prims"] = ", ".join(str(p.GetPath()) for p in pts) or "none"
     up = UsdGeom.GetStageUpAxis(stage)
-    out["usd stage"] = (f"upAxis {up}, metersPerUnit {UsdGeom.GetStageMetersPerUnit(stage)}, "
-                        f"timeCodesPerSecond {stage.GetTimeCodesPerSecond()}, "
-                        f"time codes {stage.GetStartTimeCode()}..{stage.GetEndTimeCode()}")
+    out["usd stage"] = (
+        f"upAxis {up}, metersPerUnit {UsdGeom.GetStageMetersPerUnit(stage)}, "
+        f"timeCodesPerSecond {stage.GetTimeCodesPerSecond()}, "
+        f"time codes {stage.GetStartTimeCode()}..{stage.GetEndTimeCode()}"
+    )
     default = stage.GetDefaultPrim()
     out["usd default prim"] = str(default.GetPath()) if default else "none"
     return out

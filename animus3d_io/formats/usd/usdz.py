@@ -64,8 +64,11 @@ def write_usdz(layer_file: Path, out: Path, target: Path | None = None) -> None:
     if problem is not None:
         code = full_disk_code(out)
         hint = "; the disk is full" if code == errno.ENOSPC else ""
-        raise SaveError(target, f"USD's zip writer reported success, but the package it wrote is incomplete "
-                                f"({problem}){hint}", code=code)
+        raise SaveError(
+            target,
+            f"USD's zip writer reported success, but the package it wrote is incomplete ({problem}){hint}",
+            code=code,
+        )
 
 
 def _incomplete(package: Path, layer_file: Path) -> str | None:
@@ -139,21 +142,28 @@ def local_entries(data: bytes, source: str) -> list[tuple[str, int, int, int]]:
     """
     entries = []
     pos = 0
-    while data[pos:pos + 4] == LOCAL_HEADER:
+    while data[pos : pos + 4] == LOCAL_HEADER:
         if pos + _LOCAL_SIZE > len(data):
-            raise FormatError("zip local header runs past the end of the file", path=source, index=pos,
-                              value=len(data))
+            raise FormatError("zip local header runs past the end of the file", path=source, index=pos, value=len(data))
         fields = struct.unpack_from(_LOCAL_FMT, data, pos)
         flags, method, size, name_len, extra_len = fields[2], fields[3], fields[7], fields[9], fields[10]  # stored size
         name_start = pos + _LOCAL_SIZE
         data_offset = name_start + name_len + extra_len
         if flags & 0x08:
-            raise FormatError("zip entry uses a data descriptor (sizes after the data), which usdz forbids",
-                              path=source, index=pos, value=flags)
+            raise FormatError(
+                "zip entry uses a data descriptor (sizes after the data), which usdz forbids",
+                path=source,
+                index=pos,
+                value=flags,
+            )
         if data_offset + size > len(data):
-            raise FormatError(f"zip entry's data ({size} bytes at {data_offset}) runs past the end of the file "
-                              f"({len(data)} bytes)", path=source, index=pos, value=size)
-        name = data[name_start:name_start + name_len].decode("utf-8", errors="replace")
+            raise FormatError(
+                f"zip entry's data ({size} bytes at {data_offset}) runs past the end of the file ({len(data)} bytes)",
+                path=source,
+                index=pos,
+                value=size,
+            )
+        name = data[name_start : name_start + name_len].decode("utf-8", errors="replace")
         entries.append((name, data_offset, size, method))
         pos = data_offset + size
     return entries
@@ -173,12 +183,24 @@ def package_problems(path: Path) -> list[Problem]:
     if not entries:
         return [Problem(where, None, None, "the package holds no files")]
     if not entries[0][0].lower().endswith(USD_LAYER_SUFFIXES):
-        out.append(Problem(f"{where}[{entries[0][0]}]", 0, entries[0][0],
-                           "the first file of a usdz package must be a USD layer (.usda/.usdc/.usd)"))
+        out.append(
+            Problem(
+                f"{where}[{entries[0][0]}]",
+                0,
+                entries[0][0],
+                "the first file of a usdz package must be a USD layer (.usda/.usdc/.usd)",
+            )
+        )
     for i, (name, offset, _size, method) in enumerate(entries):
         if method != 0:
             out.append(Problem(f"{where}[{name}]", i, method, "compressed entry; usdz requires stored (method 0)"))
         if offset % ALIGNMENT:
-            out.append(Problem(f"{where}[{name}]", i, offset,
-                               f"data starts at byte {offset}, not a multiple of {ALIGNMENT} (usdz byte alignment)"))
+            out.append(
+                Problem(
+                    f"{where}[{name}]",
+                    i,
+                    offset,
+                    f"data starts at byte {offset}, not a multiple of {ALIGNMENT} (usdz byte alignment)",
+                )
+            )
     return out

@@ -92,8 +92,13 @@ class _PrimChecker:
         for name, by_time in arrays.items():
             for label, arr in by_time.items():
                 if arr.shape[0] != n:
-                    self.add(name, label, arr.shape[0], f"{arr.shape[0]} entries, but N={n} (from positions); USD "
-                             "holds instead of interpolating when sample lengths differ")
+                    self.add(
+                        name,
+                        label,
+                        arr.shape[0],
+                        f"{arr.shape[0]} entries, but N={n} (from positions); USD "
+                        "holds instead of interpolating when sample lengths differ",
+                    )
                     continue
                 self._values(name, label, arr)
         self._sh(n)
@@ -127,8 +132,7 @@ class _PrimChecker:
             out = (arr < 0) | (arr > 1)
             if out.any():
                 i = _first(out)
-                self.add(name, (label, i), float(arr[i]), "α must be in [0, 1] (opacities are linear)",
-                         int(out.sum()))
+                self.add(name, (label, i), float(arr[i]), "α must be in [0, 1] (opacities are linear)", int(out.sum()))
 
     def _sh(self, n: int) -> None:
         deg_attr = self.prim.GetAttribute(L.SH_DEGREE)
@@ -144,8 +148,12 @@ class _PrimChecker:
         for tc in self.times(attr):
             count = len(attr.Get(tc))
             if count != n * k:
-                self.add(attr.GetName(), self.label(tc), count,
-                         f"{count} coefficients, but N·(d+1)² = {n}·{k} = {n * k} (degree {degree})")
+                self.add(
+                    attr.GetName(),
+                    self.label(tc),
+                    count,
+                    f"{count} coefficients, but N·(d+1)² = {n}·{k} = {n * k} (degree {degree})",
+                )
 
     def _extent(self, arrays: dict[str, dict[str, np.ndarray]], n: int) -> None:
         attr = self.prim.GetAttribute(L.EXTENT)
@@ -173,8 +181,12 @@ class _PrimChecker:
             slack = EXTENT_RTOL * max(1.0, float(np.abs(ext).max()))
             lo, hi = pos.min(axis=0), pos.max(axis=0)
             if (lo < ext[0] - slack).any() or (hi > ext[1] + slack).any():
-                self.add(L.EXTENT, label, ext.tolist(), f"too small: does not contain the splat centres "
-                         f"{[lo.tolist(), hi.tolist()]}")
+                self.add(
+                    L.EXTENT,
+                    label,
+                    ext.tolist(),
+                    f"too small: does not contain the splat centres {[lo.tolist(), hi.tolist()]}",
+                )
                 continue
             quats = self._at(arrays[L.ORIENTATIONS], label, L.ORIENTATIONS, tc)
             scales = self._at(arrays[L.SCALES], label, L.SCALES, tc)
@@ -189,8 +201,13 @@ class _PrimChecker:
                 continue
             bounds = splat_bounds(pos, quats, scales)
             if (bounds[0] < ext[0] - slack).any() or (bounds[1] > ext[1] + slack).any():
-                self.add(L.EXTENT, label, ext.tolist(), f"does not contain the splats' 3σ ellipsoids "
-                         f"{bounds.tolist()} (only their centres)", severity="warning")
+                self.add(
+                    L.EXTENT,
+                    label,
+                    ext.tolist(),
+                    f"does not contain the splats' 3σ ellipsoids {bounds.tolist()} (only their centres)",
+                    severity="warning",
+                )
 
     def _at(self, by_time: dict[str, np.ndarray], label: str, name: str, tc: Usd.TimeCode) -> np.ndarray | None:
         if label in by_time:
@@ -205,8 +222,12 @@ class _PrimChecker:
         for attr in self.prim.GetAttributes():
             uniform = attr.GetVariability() == Sdf.VariabilityUniform or attr.GetName() in L.UNIFORM_SPLAT_ATTRIBUTES
             if uniform and attr.GetNumTimeSamples() > 0:
-                self.add(attr.GetName(), None, list(attr.GetTimeSamples())[:4],
-                         f"uniform attribute has {attr.GetNumTimeSamples()} time samples (must not vary over time)")
+                self.add(
+                    attr.GetName(),
+                    None,
+                    list(attr.GetTimeSamples())[:4],
+                    f"uniform attribute has {attr.GetNumTimeSamples()} time samples (must not vary over time)",
+                )
 
 
 def _points_checks(prim: Usd.Prim) -> list[Problem]:
@@ -220,8 +241,14 @@ def _points_checks(prim: Usd.Prim) -> list[Problem]:
     n = next(iter(lengths.values()))
     for label, count in lengths.items():
         if count != n:
-            out.append(Problem(f"{prim.GetPath()}.points", label, count,
-                               f"{count} points, but {n} at the default time; USD holds instead of interpolating"))
+            out.append(
+                Problem(
+                    f"{prim.GetPath()}.points",
+                    label,
+                    count,
+                    f"{count} points, but {n} at the default time; USD holds instead of interpolating",
+                )
+            )
     return out
 
 
@@ -237,8 +264,11 @@ def usd_validation_problems(stage: Usd.Stage) -> list[Problem]:
         kind = err.GetType()
         severity = "error" if kind == UsdValidation.ValidationErrorType.Error else "warning"
         sites = [str(s.GetPrim().GetPath()) if s.GetPrim() else "" for s in err.GetSites()]
-        out.append(Problem(f"usd:{err.GetIdentifier()}", sites[0] if sites else None, None, err.GetMessage(),
-                           severity=severity))
+        out.append(
+            Problem(
+                f"usd:{err.GetIdentifier()}", sites[0] if sites else None, None, err.GetMessage(), severity=severity
+            )
+        )
     return out
 
 

@@ -73,7 +73,10 @@ def _check_half(name: str, array: np.ndarray, path: Path) -> None:
         i = int(np.argwhere(big)[0][0])
         raise FormatError(
             f"|value| exceeds {HALF_MAX}, the largest half-precision number; write with half=False",
-            path=path, attribute=name, index=i, value=np.asarray(array).reshape(len(array), -1)[i].tolist(),
+            path=path,
+            attribute=name,
+            index=i,
+            value=np.asarray(array).reshape(len(array), -1)[i].tolist(),
         )
 
 
@@ -237,9 +240,15 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     if view is not None:
         write_field(prim, view)
     if opts.fallback:
-        points = write_fallback(st, f"{root_path}/{L.FALLBACK_PRIM}", canonical, baked,
-                                np.zeros(0) if codes is None else codes, asset.metadata.color_space,
-                                opts.fallback_purpose)
+        points = write_fallback(
+            st,
+            f"{root_path}/{L.FALLBACK_PRIM}",
+            canonical,
+            baked,
+            np.zeros(0) if codes is None else codes,
+            asset.metadata.color_space,
+            opts.fallback_purpose,
+        )
         if opts.fallback_purpose == "default":
             link_fallback(st, prim, points)
     return st

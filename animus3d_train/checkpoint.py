@@ -19,6 +19,7 @@ import hashlib
 import json
 import random
 import re
+import shutil
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -203,6 +204,36 @@ def write_checkpoint(
     pointer = json.dumps({"checkpoint": folder.name, "step": meta.get("step")}) + "\n"
     write_atomically(latest, lambda tmp: tmp.write_text(pointer))
     return folder
+
+
+_STEP_FOLDER = re.compile(r"^step_(\d+)$")
+
+
+def prune_checkpoints(checkpoints: Path, keep: int) -> list[Path]:
+    """Delete all but the ``keep`` newest ``step_<k>`` folders in ``checkpoints``; returns those deleted.
+
+    The folder ``latest.json`` names is never deleted, whatever its step, nor anything that is not a
+    ``step_<digits>`` folder (temporary folders of a killed save are :mod:`animus3d_io.atomic`'s).
+    """
+    if keep < 1:
+        raise ValueError(f"keep {keep!r}: must be ≥ 1")
+    named = None
+    latest = checkpoints / "latest.json"
+    if latest.is_file():
+        try:
+            named = _latest_folder(latest).name
+        except CheckpointError:
+            named = None
+    found = []
+    for child in checkpoints.iterdir():
+        match = _STEP_FOLDER.match(child.name)
+        if match and child.is_dir() and not child.is_symlink():
+            found.append((int(match.group(1)), child))
+    found.sort()
+    doomed = [folder for _, folder in found[:-keep] if folder.name != named]
+    for folder in doomed:
+        shutil.rmtree(folder)
+    return doomed
 
 
 def _latest_folder(latest: Path) -> Path:

@@ -206,7 +206,10 @@ class TrainConfig:
         frames: T, frames per rendered video (paper: 16).
         resolution: square render size in pixels (paper: 256).
         fps: frames per second of the result (8: ModelScope T2V's clips; the paper gives none).
-        checkpoint_every: write a checkpoint every K stage-2 steps (0 = only at the end).
+        checkpoint_every: write a checkpoint every K stage-2 steps; the final step always writes one
+            (0 = only after stage 1 and at the end).
+        keep_checkpoints: how many checkpoints a run folder keeps: the newest K (the final one among
+            them); older ones are deleted after a newer one is written and verified to be in place.
         preview_every: write a preview GIF every K steps (0 = only at the end).
         log_every: write a JSONL log line every K steps.
         seed: seeds the run's generator, torch, numpy and Python's random.
@@ -220,6 +223,7 @@ class TrainConfig:
     resolution: int = 256
     fps: float = 8.0
     checkpoint_every: int = 500
+    keep_checkpoints: int = 3
     preview_every: int = 500
     log_every: int = 1
     seed: int = 0
@@ -239,6 +243,8 @@ class TrainConfig:
         _check_positive(part, "fps", self.fps)
         if int(self.log_every) < 1:
             raise ValueError(f"{part}: log_every {self.log_every!r}: must be ≥ 1")
+        if int(self.keep_checkpoints) != self.keep_checkpoints or int(self.keep_checkpoints) < 1:
+            raise ValueError(f"{part}: keep_checkpoints {self.keep_checkpoints!r}: must be an integer ≥ 1")
 
     @property
     def duration(self) -> float:

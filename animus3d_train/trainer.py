@@ -346,8 +346,7 @@ class Trainer:
                 self.write_preview(self.run_dir / "previews" / f"step_{self.step:06d}.gif")
         if bar is not None:
             bar.close()
-        if self.step < tc.iters:
-            self.save_checkpoint()  # interrupted on purpose: leave a checkpoint to resume from
+        self.save_checkpoint()  # the final step, or interrupted on purpose: a checkpoint to resume from
 
     # ------------------------------------------------------------------ previews
     @torch.no_grad()
@@ -381,7 +380,9 @@ class Trainer:
             "transform": self.transform.to_json(),
         }
         folder = self.run_dir / "checkpoints" / f"step_{self.step:06d}"
-        return ckpt.write_checkpoint(folder, tensors, meta, self.config.to_json())
+        written = ckpt.write_checkpoint(folder, tensors, meta, self.config.to_json())
+        ckpt.prune_checkpoints(folder.parent, self.config.train.keep_checkpoints)
+        return written
 
     def _check_checkpoint(self, folder: Path, data: ckpt.CheckpointData) -> None:
         """Every tensor's dtype and shape against what this trainer expects, and the JSON fields

@@ -80,6 +80,32 @@ def test_config_json_records_the_camera_and_field_values_that_ran(finished):
     assert again.config.to_json() == saved.to_json()
 
 
+def test_a_run_keeps_only_the_newest_checkpoints_and_always_the_final_one(tmp_path):
+    config = tiny_config(iters=5, checkpoint_every=1, adapter_iters=2, keep_checkpoints=2)
+    trainer = Trainer(config, post_and_arm(60), tmp_path / "run", quiet=True)
+    trainer.run()
+    folders = sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir() if p.is_dir())
+    assert folders == ["step_000004", "step_000005"]
+    assert find_checkpoint(tmp_path / "run").name == "step_000005"
+    # a damaged newest one still has an older one to fall back to
+    again = Trainer(config, post_and_arm(60), tmp_path / "run", quiet=True)
+    assert again.load_checkpoint(tmp_path / "run").name == "step_000005"
+
+
+def test_prune_never_deletes_what_latest_names_or_what_is_not_a_step_folder(tmp_path):
+    from animus3d_train import checkpoint as ckpt
+
+    for k in (1, 2, 3, 10):
+        (tmp_path / f"step_{k:06d}").mkdir()
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "latest.json").write_text(json.dumps({"checkpoint": "step_000001", "step": 1}))
+    deleted = ckpt.prune_checkpoints(tmp_path, keep=1)
+    assert sorted(p.name for p in deleted) == ["step_000002", "step_000003"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latest.json", "notes", "step_000001", "step_000010"]
+    with pytest.raises(ValueError, match="keep 0"):
+        ckpt.prune_checkpoints(tmp_path, keep=0)
+
+
 def test_run_folder_holds_log_previews_and_safe_checkpoints(finished):
     config, result, *_ = finished
     run = result.run_dir
@@ -89,7 +115,9 @@ def test_run_folder_holds_log_previews_and_safe_checkpoints(finished):
     assert {"loss_msd", "loss_tv", "loss_arap", "t", "grad_norm", "recovery_error"} <= set(lines[-1])
     assert (run / "previews" / "step_000003.gif").exists() and (run / "preview.gif").exists()
     folder = find_checkpoint(run)
-    assert folder.name == "step_000003"
+    assert folder.name == "step_000006"  # the final step always leaves a checkpoint
+    kept = sorted(p.name for p in (run / "checkpoints").iterdir() if p.is_dir())
+    assert kept == ["step_000000", "step_000003", "step_000006"]  # after stage 1, every 3 steps, the last
     assert sorted(p.name for p in folder.iterdir()) == ["config.json", "state.json", "state.safetensors"]
     # the exported field is mapped back to the asset's coordinates and agrees with its baked frames
     motion = result.asset.motion

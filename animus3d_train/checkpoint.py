@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import random
 import re
 import shutil
@@ -155,6 +156,42 @@ def optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch
             tensors[f"optim.{index}.{key}"] = t.reshape(1) if t.ndim == 0 else t
     groups = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in g.items()} for g in sd["param_groups"]]
     return tensors, groups
+
+
+def _fits(value: Any, template: Any) -> bool:
+    """Whether a JSON value can stand where the optimizer holds ``template`` (same kind, finite numbers)."""
+    if template is None or isinstance(template, bool):
+        return value is None or isinstance(value, bool)
+    if isinstance(template, (int, float)):
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if isinstance(template, (list, tuple)):
+        return (
+            isinstance(value, list)
+            and len(value) == len(template)
+            and all(_fits(v, t) for v, t in zip(value, template))
+        )
+    return isinstance(value, type(template))
+
+
+def check_param_groups(state: Path, groups: list[Any], template: list[dict[str, Any]]) -> None:
+    """Every saved optimizer group against the optimizer's own, before anything is restored.
+
+    Raises:
+        CheckpointError: a group that is not an object, lacks a key, or holds a value of the wrong kind
+            (a string for a learning rate, an infinite ε …); the message names the file, the group and the key.
+    """
+    for index, (group, own) in enumerate(zip(groups, template)):
+        if not isinstance(group, dict):
+            raise CheckpointError(f"{state}: 'param_groups'[{index}] is {group!r}: expected an object")
+        for key, value in own.items():
+            if key == "params":
+                continue
+            if key not in group:
+                raise CheckpointError(f"{state}: 'param_groups'[{index}]: missing {key!r}")
+            if not _fits(group[key], value):
+                raise CheckpointError(
+                    f"{state}: 'param_groups'[{index}][{key!r}] is {group[key]!r}: expected a value like {value!r}"
+                )
 
 
 def load_optimizer(

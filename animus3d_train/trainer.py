@@ -441,6 +441,7 @@ class Trainer:
                 f"{state}: {len(meta['param_groups'])} optimizer groups, the optimizer has "
                 f"{len(self.optimizer.param_groups)}"
             )
+        ckpt.check_param_groups(state, meta["param_groups"], self.optimizer.state_dict()["param_groups"])
         try:
             saved = RunConfig.from_json(json.loads((folder / "config.json").read_text()))
         except (OSError, ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError) as exc:

@@ -210,7 +210,25 @@ def _latest_long_name(run: Path) -> None:
     (run / "checkpoints" / "latest.json").write_text(json.dumps({"checkpoint": "a" * 300}))
 
 
+def _param_group_not_an_object(run: Path) -> None:  # found by the 30-minute run (seed 0, input 2524)
+    _edit_json(_step(run) / "state.json", lambda b: b["param_groups"].__setitem__(0, -(2**63) - 1))
+
+
+def _param_group_lr_a_string(run: Path) -> None:
+    _edit_json(_step(run) / "state.json", lambda b: b["param_groups"][1].update(lr="fast"))
+
+
 CHECKPOINT_CASES = [
+    (
+        "param-group-not-an-object",
+        _param_group_not_an_object,
+        r"step_000001/state\.json: 'param_groups'\[0\] is -9223372036854775809: expected an object",
+    ),
+    (
+        "param-group-lr-a-string",
+        _param_group_lr_a_string,
+        r"step_000001/state\.json: 'param_groups'\[1\]\['lr'\] is 'fast': expected a value like 0\.001",
+    ),
     (
         "python-rng-state-short",
         _python_rng_short,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -76,8 +77,14 @@ class SplatAsset:
             return self.splats
         return self.motion.sample(t, self.splats)
 
+    def ensure_valid(self) -> None:
+        """Raise :class:`~animus3d_io.errors.ValidationError` listing every problem found
+        (:func:`animus3d_io.validate` returns them instead)."""
+        ensure_valid(self)
+
     def validate(self) -> None:
-        """Raise :class:`~animus3d_io.errors.ValidationError` listing every problem found."""
+        """Deprecated name of :meth:`ensure_valid` ("validate" returns problems everywhere else)."""
+        warnings.warn("SplatAsset.validate() is deprecated; use ensure_valid()", DeprecationWarning, 2)
         ensure_valid(self)
 
     def __repr__(self) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
@@ -16,7 +17,7 @@ from .validate import motion_problems
 @runtime_checkable
 class Motion(Protocol):
     """What can sit in ``SplatAsset.motion``: :class:`BakedMotion` frames, a motion field
-    (:class:`animus3d_io.field.FieldMotion`), or either seen through a frame change
+    (:class:`animus3d_io.field.FieldDrivenMotion`), or either seen through a frame change
     (:class:`animus3d_io.transforms.TransformedMotion`).
 
     Every motion offers all of these members, so code asks the motion, never ``hasattr``. Every
@@ -131,7 +132,14 @@ class BakedMotion:
         return motion_problems(self, n)
 
     def frame(self, k: int, canonical: Splats) -> Splats:
-        """Frame ``k`` as a full :class:`Splats` (negative k counts from the end)."""
+        """Deprecated name of :meth:`frame_splats` ("frame" alone means a coordinate frame)."""
+        warnings.warn(
+            "BakedMotion.frame(k, canonical) is deprecated; use frame_splats(k, canonical)", DeprecationWarning, 2
+        )
+        return self.frame_splats(k, canonical)
+
+    def frame_splats(self, k: int, canonical: Splats) -> Splats:
+        """The splats of animation frame ``k`` (negative k counts from the end)."""
         t = self.num_frames
         if not -t <= k < t:
             raise IndexError(f"frame {k}: the motion has {t} frames (0..{t - 1})")
@@ -162,9 +170,9 @@ class BakedMotion:
         """
         lo, hi, u = self._bracket(float(t))
         if lo == hi or u == 0.0:
-            return self.frame(lo, canonical)
+            return self.frame_splats(lo, canonical)
         if u == 1.0:
-            return self.frame(hi, canonical)
+            return self.frame_splats(hi, canonical)
         lerp = lambda a: a[lo].astype(np.float64) * (1 - u) + a[hi].astype(np.float64) * u  # noqa: E731
         return canonical.replace(
             means=canonical.means.astype(np.float64) + lerp(self.offsets),

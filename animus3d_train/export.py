@@ -11,7 +11,7 @@ import numpy as np
 
 import animus3d_io
 from animus3d_io.asset import Metadata, SplatAsset
-from animus3d_io.field import FieldMotion, MotionField, bake_field
+from animus3d_io.field import FieldDrivenMotion, MotionField, bake_field
 from animus3d_io.splats import Splats
 
 from .config import RunConfig
@@ -58,7 +58,7 @@ def build_asset(
         provenance: extra JSON merged into ``metadata.provenance``.
 
     Returns:
-        A :class:`SplatAsset` with a :class:`~animus3d_io.field.FieldMotion` whose cache holds
+        A :class:`SplatAsset` with a :class:`~animus3d_io.field.FieldDrivenMotion` whose cache holds
         ``field.config.frames`` baked frames.
     """
     mapped = field_to_asset_frame(field, transform)
@@ -67,7 +67,7 @@ def build_asset(
     info = dict(metadata.provenance)
     info.update(provenance or {})
     meta = metadata.replace(fps=float(fps), time_range=(float(times[0]), float(times[-1])), provenance=info)
-    return SplatAsset(splats=canonical, motion=FieldMotion(mapped, baked), metadata=meta)
+    return SplatAsset(splats=canonical, motion=FieldDrivenMotion(mapped, baked), metadata=meta)
 
 
 def save_outputs(asset: SplatAsset, paths: list[Path], config: RunConfig) -> tuple[list[Path], dict[str, str]]:

@@ -1,30 +1,35 @@
 """Benchmark: write and read N splats at SH degree 3 as a 3DGS PLY, against baselines in the same run.
 
-Baselines, all on the same file and the same bytes:
+Baselines, all on the same file and the same bytes, timed the same way (``time.perf_counter``
+around one call in this process):
 
-- read: plyfile ``PlyData.read`` plus one ``np.stack`` per attribute group (what hand-written
-  3DGS loaders do; no activation, no checks), and raw ``np.fromfile`` of the whole file (the floor);
+- read: raw ``np.fromfile`` of the whole file (the floor), and plyfile ``PlyData.read`` plus one
+  ``np.stack`` per attribute group (what hand-written 3DGS loaders do; no activation, no checks);
 - write: raw ``ndarray.tofile`` of the whole file's bytes, already encoded (the floor).
 
-Targets: read within 2× of ``np.fromfile`` and write within 2× of ``tofile``. Timings are the
-best of ``--repeat`` runs (default 5), each measurement warmed up once; the file sits in the page
-cache for every reader, so this measures CPU and memory work, not disk. The machine's load average
-is printed: on a shared machine, compare ratios, not absolute times, and prefer the CPU-time ratio.
+The cases of each group run interleaved (A, B, C, B, C, A, …; ``bench/_timing.py``) after one
+untimed warm-up round; every output file is deleted (untimed) before each write, and the file
+being read sits in the page cache for every reader, so this measures CPU and memory work, not
+the disk. Printed: median seconds, the ratio of medians against the floor, the range of the
+per-round ratios (the noise), and the load average before and after. Targets: read and write
+within 2× of the floor.
 
-    python bench/ply.py              # 1M splats
-    python bench/ply.py --n 200000
+    python bench/ply.py                    # 1M splats, 5 interleaved repeats
+    python bench/ply.py --n 200000 --repeats 9
+
+Flags: ``--n`` splats (default 1,000,000), ``--repeats`` (old name ``--repeat``) timed rounds per
+group (default 5).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
-import time
-from collections.abc import Callable
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
+from _timing import footer, header, interleaved, ratios, report, speedup
 from plyfile import PlyData
 
 from animus3d_io import Splats
@@ -45,21 +50,6 @@ def make_splats(n: int, seed: int = 0) -> Splats:
     )
 
 
-def best(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
-    """Best wall time and best CPU time (``process_time``) of ``repeat`` calls, in seconds.
-
-    The CPU time is the steadier number on a shared machine: it does not count waiting for a core.
-    """
-    fn()  # warm-up: page cache, allocator, index caches
-    wall, cpu = [], []
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return min(wall), min(cpu)
-
-
 def plyfile_loader(path: Path) -> dict[str, np.ndarray]:
     """The usual hand-written loader: plyfile, then one np.stack per attribute group."""
     v = PlyData.read(str(path))["vertex"].data
@@ -77,41 +67,65 @@ def plyfile_loader(path: Path) -> dict[str, np.ndarray]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000, help="number of splats (default 1,000,000)")
-    parser.add_argument("--repeat", type=int, default=5, help="runs per measurement; the best is kept")
+    parser.add_argument(
+        "--repeats",
+        "--repeat",
+        type=int,
+        default=5,
+        help="interleaved timed rounds per group (default 5; --repeat: old name)",
+    )
     args = parser.parse_args()
     splats = make_splats(args.n)
     with tempfile.TemporaryDirectory() as tmp:
-        path, raw_path = Path(tmp) / "bench.ply", Path(tmp) / "raw.bin"
-        t_write = best(lambda: ply.write_splats(splats, path), args.repeat)
+        path, out, raw_out = Path(tmp) / "bench.ply", Path(tmp) / "out.ply", Path(tmp) / "raw.bin"
+        ply.write_splats(splats, path)
         whole = np.fromfile(path, dtype=np.uint8)  # the same bytes, header included
-        t_tofile = best(lambda: whole.tofile(raw_path), args.repeat)
-        t_read = best(lambda: ply.read_splats(path), args.repeat)
-        t_fromfile = best(lambda: np.fromfile(path, dtype=np.uint8), args.repeat)
-        t_plyfile = best(lambda: plyfile_loader(path), args.repeat)
-        got, _ = ply.read_splats(path)
         size_mb = path.stat().st_size / 1e6
         width = len(ply.read_header(path).element("vertex").properties)
-    if not np.array_equal(got.sh, splats.sh):
-        raise SystemExit("bench: the read-back SH differ from what was written")
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    print(f"PLY, N={args.n:,} splats, SH degree 3 ({width} float32/splat, {size_mb:.1f} MB), "
-          f"best of {args.repeat}; load average {load} on {os.cpu_count()} CPUs")
-    print(f"{'operation':40s} {'wall s':>7s} {'cpu s':>7s} {'MB/s':>6s}  {'ratio (wall / cpu)':s}")
-    rows = [
-        ("write  animus3d ply.write_splats", t_write, t_tofile, "x tofile"),
-        ("write  raw ndarray.tofile (floor)", t_tofile, None, ""),
-        ("read   animus3d ply.read_splats", t_read, t_fromfile, "x fromfile"),
-        ("read   plyfile + np.stack per group", t_plyfile, None, ""),
-        ("read   raw np.fromfile (floor)", t_fromfile, None, ""),
-    ]
-    for name, (wall, cpu), base, what in rows:
-        ratio = f"{wall / base[0]:.2f} / {cpu / base[1]:.2f}{what}" if base else ""
-        print(f"{name:40s} {wall:7.3f} {cpu:7.3f} {size_mb / wall:6.0f}  {ratio}")
-    print(f"read: animus3d is {t_plyfile[0] / t_read[0]:.1f}x faster than plyfile + np.stack (wall)")
-    for what, ours, floor in (("read", t_read, t_fromfile), ("write", t_write, t_tofile)):
-        ok = {True: "met", False: "NOT met"}
-        print(f"target {what} <= 2x floor: wall {ours[0] / floor[0]:.2f}x ({ok[ours[0] <= 2 * floor[0]]}), "
-              f"cpu {ours[1] / floor[1]:.2f}x ({ok[ours[1] <= 2 * floor[1]]})")
+        header(
+            f"PLY, N={args.n:,} splats, SH degree 3 ({width} float32/splat, {size_mb:.1f} MB)",
+            plyfile=version("plyfile"),
+        )
+
+        outputs = {"tofile": raw_out, "ours": out}
+        writes = interleaved(
+            {"tofile": lambda: whole.tofile(raw_out), "ours": lambda: ply.write_splats(splats, out)},
+            repeats=args.repeats,
+            prepare=lambda name: outputs[name].unlink(missing_ok=True),
+        )
+        reads = interleaved(
+            {
+                "fromfile": lambda: np.fromfile(path, dtype=np.uint8),
+                "ours": lambda: ply.read_splats(path),
+                "plyfile": lambda: plyfile_loader(path),
+            },
+            repeats=args.repeats,
+        )
+        got, _ = ply.read_splats(path)
+        if not np.array_equal(got.sh, splats.sh):
+            raise SystemExit("bench: the read-back SH differ from what was written")
+        if out.read_bytes() != path.read_bytes():
+            raise SystemExit("bench: two writes of the same splats differ")
+    print("write")
+    report(
+        writes, "tofile", {"tofile": "raw ndarray.tofile (floor)", "ours": "animus3d ply.write_splats"}, unit="× tofile"
+    )
+    print("read")
+    report(
+        reads,
+        "fromfile",
+        {
+            "fromfile": "raw np.fromfile (floor)",
+            "ours": "animus3d ply.read_splats",
+            "plyfile": "plyfile + np.stack per group",
+        },
+        unit="× fromfile",
+    )
+    print(f"read: animus3d is {speedup(reads, 'plyfile', 'ours')} faster than plyfile + np.stack")
+    for what, times, floor in (("read", reads, "fromfile"), ("write", writes, "tofile")):
+        r, lo, hi = ratios(times, "ours", floor)
+        print(f"target {what} <= 2x {floor}: {r:.2f}x ({'met' if r <= 2 else 'NOT met'}; per round {lo:.2f}–{hi:.2f})")
+    footer()
 
 
 if __name__ == "__main__":

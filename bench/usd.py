@@ -16,7 +16,10 @@ Groups:
    ``np.fromfile``.
 3. ``--animated`` splats × ``--frames`` frames (animated positions), from arrays in an ``.npz``:
    write usdc against the floor (a child that loads the same ``.npz``, imports the same modules and
-   writes the arrays' bytes with ``tofile``); then read it back against ``np.fromfile`` likewise.
+   writes the arrays' bytes with ``tofile``, durably as ``save`` does: temporary file, ``fsync``,
+   rename, ``fsync`` of the folder); then read it back against ``np.fromfile`` likewise.
+
+Ours syncs its outputs to the disk (``save`` and ``convert`` are durable); gsplat2usd does not.
 
     python bench/usd.py                 # 200k static, 100k × 32 animated, 5 repeats
     python bench/usd.py --repeats 3
@@ -35,7 +38,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
-from _timing import Process, footer, header, interleaved, python, ratios, report
+from _timing import Process, durable_write, footer, header, interleaved, python, ratios, report
 
 REPO = Path(__file__).resolve().parents[1]
 SPLAT_FLOATS = 3 + 4 + 3 + 1 + 48  # means, quats, scales, opacity, SH degree 3
@@ -92,10 +95,8 @@ def worker(case: str, src: str, dst: str) -> None:
             _ = asset.motion.offsets.sum()
     elif case in ("floor-write", "ours-write"):
         arrays = dict(np.load(src))
-        if case == "floor-write":
-            with open(dst, "wb") as fh:
-                for a in arrays.values():
-                    a.tofile(fh)
+        if case == "floor-write":  # durable, as save writes: temporary file, fsync, rename, fsync the folder
+            durable_write(Path(dst), lambda fh: [a.tofile(fh) for a in arrays.values()])
             return
         from animus3d_io import BakedMotion, Metadata, SplatAsset, Splats
 
@@ -185,7 +186,7 @@ def main() -> None:
         report(
             times,
             "floor",
-            {"floor": "floor: imports + load .npz + tofile", "ours": "load .npz + animus3d_io.save"},
+            {"floor": "floor: imports + load .npz + tofile + fsync", "ours": "load .npz + animus3d_io.save"},
             unit="× floor",
         )
         read = {"floor": child("floor-read", anim, "-"), "ours": child("ours-read", anim, "-")}

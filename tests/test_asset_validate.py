@@ -93,7 +93,7 @@ def test_each_bad_asset_is_located(label, make, where, why):
     text = "\n".join(str(p) for p in problems)
     assert problems, f"{label}: no problem reported"
     with pytest.raises(ValidationError, match=re.escape(where)) as info:
-        asset.validate()
+        asset.ensure_valid()
     assert any(re.search(why, str(p)) for p in info.value.problems), text
 
 

@@ -117,7 +117,7 @@ def _run_blender(version: str, folder: Path, fps: float) -> dict[str, dict[str, 
     np.savez(
         folder / "expected.npz",
         times=baked.times,
-        positions=np.stack([baked.frame(k, blender.splats).means for k in range(FRAMES)]),
+        positions=np.stack([baked.frame_splats(k, blender.splats).means for k in range(FRAMES)]),
         fps=fps,
         time_codes_per_second=TIME_CODES_PER_SECOND,
         colors=display_colors(asset.splats.sh[:, 0, :], asset.metadata.color_space),

@@ -36,7 +36,7 @@ def test_info_reports_frames_bounds_over_time_and_fps(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "walker" in out and "24" in out
     assert "frames" in out and "5 (" in out
-    lo = np.minimum.reduce([asset.baked_motion().frame(k, asset.splats).means.min(0) for k in range(5)])
+    lo = np.minimum.reduce([asset.baked_motion().frame_splats(k, asset.splats).means.min(0) for k in range(5)])
     assert "bounds (over time)" in out and f"{lo[0]:.4g}" in out
 
 
@@ -111,7 +111,7 @@ def test_training_commands_are_listed_in_help(command):
 
 def test_info_shows_a_motion_field_stored_through_a_frame_change(tmp_path, capsys):
     """An RDF asset with a field is written Y-up (RUB); the field comes back wrapped, info still shows it."""
-    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig
+    from animus3d_io.field import FieldDrivenMotion, MotionField, MotionFieldConfig
     from animus3d_io.field.config import GridConfig
 
     asset = random_asset(seed=4, n=12)
@@ -122,7 +122,7 @@ def test_info_shows_a_motion_field_stored_through_a_frame_change(tmp_path, capsy
         grid=GridConfig(resolution=(4, 4, 4, 3), multires=(1,), features=2),
     )
     field = MotionField.initial(config, seed=0)
-    asset = asset.replace(motion=FieldMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
+    asset = asset.replace(motion=FieldDrivenMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
     path = tmp_path / "f.usdc"
     animus3d_io.save(asset, path)
     assert main(["--quiet", "info", str(path)]) == 0
@@ -133,7 +133,7 @@ def test_info_shows_a_motion_field_stored_through_a_frame_change(tmp_path, capsy
 
 def test_bake_rebakes_a_field_stored_through_a_frame_change(tmp_path, capsys):
     """The RDF field comes back wrapped in RUB; `animus3d bake` re-bakes it at any fps, in RUB."""
-    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig, bake_field
+    from animus3d_io.field import FieldDrivenMotion, MotionField, MotionFieldConfig, bake_field
     from animus3d_io.field.config import GridConfig
 
     rng = np.random.default_rng(5)
@@ -147,7 +147,7 @@ def test_bake_rebakes_a_field_stored_through_a_frame_change(tmp_path, capsys):
     start = MotionField.initial(config, seed=0)
     arrays = {k: (v + rng.normal(scale=0.3, size=v.shape)).astype(np.float32) for k, v in start.arrays.items()}
     field = MotionField(config, arrays)
-    asset = asset.replace(motion=FieldMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
+    asset = asset.replace(motion=FieldDrivenMotion(field), metadata=asset.metadata.replace(frame="RDF", fps=4.0))
     src, out = tmp_path / "f.usdc", tmp_path / "f24.usda"
     animus3d_io.save(asset, src)
     assert main(["--quiet", "bake", str(src), str(out), "--fps", "24"]) == 0

@@ -85,7 +85,7 @@ def test_outputs_record_the_input_s_name_and_hash_not_its_folder(tmp_path: Path,
 
 
 def test_reprs_are_one_short_line() -> None:
-    from animus3d_io.field import FieldMotion
+    from animus3d_io.field import FieldDrivenMotion
     from animus3d_io.transforms import convert_frame
     from tests.strategies import random_asset
     from tests.test_motion_field import random_field, tiny_config
@@ -98,9 +98,11 @@ def test_reprs_are_one_short_line() -> None:
     assert repr(baked.splats) == "Splats(N=500, SH degree 2)"
     static = random_asset(seed=1, n=3, name="")
     assert repr(static) == "SplatAsset(N=3, SH degree 1, static, frame RDF)"
-    field = baked.replace(motion=FieldMotion(random_field(tiny_config())))
+    field = baked.replace(motion=FieldDrivenMotion(random_field(tiny_config())))
     text = repr(convert_frame(field, "RUB"))
-    assert text.startswith("SplatAsset('walk', N=500, SH degree 2, motion TransformedMotion(FieldMotion(MotionField(")
+    assert text.startswith(
+        "SplatAsset('walk', N=500, SH degree 2, motion TransformedMotion(FieldDrivenMotion(MotionField("
+    )
     assert text.endswith("seen through a frame change), 24 fps, frame RUB)")
     for asset in (baked, static, field):
         assert "\n" not in repr(asset) and len(repr(asset)) < 300

@@ -127,7 +127,7 @@ def test_animated_round_trip_keeps_frames_times_and_fps_within_the_declared_boun
     data = path.read_bytes()
     b = _bounds(data)
     assert b["pos"] == pytest.approx(
-        0.02 * np.median(np.stack([asset.motion.frame(k, asset.splats).scales for k in range(6)])), rel=1e-6
+        0.02 * np.median(np.stack([asset.motion.frame_splats(k, asset.splats).scales for k in range(6)])), rel=1e-6
     )
     assert isinstance(back.motion, BakedMotion) and back.motion.num_frames == 6
     np.testing.assert_array_equal(back.motion.times, asset.motion.times)  # exact: chunk times are f64
@@ -135,7 +135,9 @@ def test_animated_round_trip_keeps_frames_times_and_fps_within_the_declared_boun
     assert back.motion.changing == ("means", "quats", "scales", "opacities")
     rgb = np.clip(0.5 + C0 * asset.splats.sh[:, 0].astype(np.float64), 0, 1)
     for k in range(6):
-        _assert_frame(back.motion.frame(k, back.splats), asset.motion.frame(k, asset.splats), b, rgb, f"frame {k}")
+        _assert_frame(
+            back.motion.frame_splats(k, back.splats), asset.motion.frame_splats(k, asset.splats), b, rgb, f"frame {k}"
+        )
 
 
 def test_static_round_trip_keeps_sh_bands_frame_units_name_and_order(tmp_path):
@@ -167,7 +169,7 @@ def test_random_animated_assets_round_trip_or_are_refused_as_documented(asset, t
     path.unlink(missing_ok=True)  # tmp_path is shared by the examples
     baked = convert_frame(asset, "RDF").motion
     canon = convert_frame(asset, "RDF").splats
-    frames = [baked.frame(k, canon) for k in range(baked.num_frames)]
+    frames = [baked.frame_splats(k, canon) for k in range(baked.num_frames)]
     refusal = _expected_refusal(np.concatenate([f.means for f in frames]), np.concatenate([f.scales for f in frames]))
     if refusal is not None:
         with pytest.raises(FormatError, match=re.escape(refusal)):
@@ -180,7 +182,7 @@ def test_random_animated_assets_round_trip_or_are_refused_as_documented(asset, t
     np.testing.assert_array_equal(back.motion.times, baked.times - baked.times[0])
     rgb = np.clip(0.5 + C0 * canon.sh[:, 0].astype(np.float64), 0, 1)
     for k, want in enumerate(frames):
-        _assert_frame(back.motion.frame(k, back.splats), want, b, rgb, f"frame {k}")
+        _assert_frame(back.motion.frame_splats(k, back.splats), want, b, rgb, f"frame {k}")
 
 
 def _sized(asset: SplatAsset) -> st.SearchStrategy[SplatAsset]:
@@ -221,7 +223,7 @@ def test_random_static_assets_round_trip_or_are_refused_as_documented(asset, tmp
 
 
 def test_a_motion_field_is_baked_and_the_warning_says_so(tmp_path):
-    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig
+    from animus3d_io.field import FieldDrivenMotion, MotionField, MotionFieldConfig
     from animus3d_io.field.config import GridConfig
 
     base = random_asset(seed=4, n=12, sh_degree=0, name="")
@@ -236,7 +238,9 @@ def test_a_motion_field_is_baked_and_the_warning_says_so(tmp_path):
     field = MotionField(
         config, {k: (v + rng.normal(0, 0.3, v.shape)).astype(np.float32) for k, v in initial.arrays.items()}
     )
-    asset = base.replace(motion=FieldMotion(field), metadata=base.metadata.replace(fps=8.0, time_range=(0.0, 0.5)))
+    asset = base.replace(
+        motion=FieldDrivenMotion(field), metadata=base.metadata.replace(fps=8.0, time_range=(0.0, 0.5))
+    )
     path = tmp_path / "field.4dgs"
     (message,) = _save(asset, path)
     assert "the 'field' motion, stored as 5 baked frames (8 fps)" in message
@@ -247,7 +251,9 @@ def test_a_motion_field_is_baked_and_the_warning_says_so(tmp_path):
     np.testing.assert_array_equal(back.motion.times, want.times)
     rgb = np.clip(0.5 + C0 * base.splats.sh[:, 0].astype(np.float64), 0, 1)
     for k in range(5):
-        _assert_frame(back.motion.frame(k, back.splats), want.frame(k, asset.splats), b, rgb, f"frame {k}")
+        _assert_frame(
+            back.motion.frame_splats(k, back.splats), want.frame_splats(k, asset.splats), b, rgb, f"frame {k}"
+        )
 
 
 def test_on_loss_error_refuses_and_lists_what_would_be_lost(tmp_path):
@@ -323,7 +329,9 @@ def test_profiles_and_keyframe_cadence_reach_the_file(tmp_path):
         back = _load_quiet(path)
         rgb = np.clip(0.5 + C0 * asset.splats.sh[:, 0].astype(np.float64), 0, 1)
         for k in range(5):
-            _assert_frame(back.motion.frame(k, back.splats), asset.motion.frame(k, asset.splats), b, rgb, profile)
+            _assert_frame(
+                back.motion.frame_splats(k, back.splats), asset.motion.frame_splats(k, asset.splats), b, rgb, profile
+            )
 
 
 # ----------------------------------------------------------------------------------- fourdgs reads ours
@@ -342,7 +350,7 @@ def test_fourdgs_validates_and_decodes_our_keyframe_delta_file_both_ways(tmp_pat
     ours = _load_quiet(path)
     for k, chunk in enumerate(indexed.chunks):
         state = kdf.reconstruct_at(chunk.state, indexed.grids, chunk.t0)
-        mine = ours.motion.frame(k, ours.splats)
+        mine = ours.motion.frame_splats(k, ours.splats)
         np.testing.assert_array_equal(state["ids"], np.arange(30))
         np.testing.assert_allclose(mine.means, state["centers"], rtol=0, atol=1e-6)
         np.testing.assert_allclose(mine.quats, state["rotations"][:, [3, 0, 1, 2]], rtol=0, atol=1e-7)
@@ -356,8 +364,8 @@ def test_fourdgs_validates_and_decodes_our_keyframe_delta_file_both_ways(tmp_pat
     np.testing.assert_allclose(played.motion.times, np.arange(5) / 24)
     for k in range(5):
         np.testing.assert_allclose(
-            played.motion.frame(k, played.splats).means,
-            ours.motion.frame(min(k, 3), ours.splats).means,
+            played.motion.frame_splats(k, played.splats).means,
+            ours.motion.frame_splats(min(k, 3), ours.splats).means,
             rtol=0,
             atol=1e-6,
         )
@@ -416,7 +424,9 @@ def test_a_keyframe_delta_file_fourdgs_wrote_from_a_ply_sequence_loads_with_the_
     np.testing.assert_allclose(back.motion.times, np.arange(10) / 24, rtol=0, atol=1e-15)
     rgb = np.clip(0.5 + C0 * frames.splats.sh[:, 0].astype(np.float64), 0, 1)
     for k in range(10):
-        _assert_frame(back.motion.frame(k, back.splats), frames.motion.frame(k, frames.splats), b, rgb, f"frame {k}")
+        _assert_frame(
+            back.motion.frame_splats(k, back.splats), frames.motion.frame_splats(k, frames.splats), b, rgb, f"frame {k}"
+        )
 
 
 def test_a_static_file_from_fourdgs_usd_importer_loads_with_its_sh_frame_and_colour_space(tmp_path):
@@ -527,7 +537,7 @@ def _moving_birth(tmp_path: Path) -> bytes:
     folder.mkdir()
     seq = random_asset(seed=17, n=6, sh_degree=0, frames=2, name="")
     for k in range(2):
-        animus3d_io.save(seq.replace(motion=None, splats=seq.motion.frame(k, seq.splats)), folder / f"f{k}.ply")
+        animus3d_io.save(seq.replace(motion=None, splats=seq.motion.frame_splats(k, seq.splats)), folder / f"f{k}.ply")
     g, duration = convert_ply_sequence(str(folder), fps=24)
     path = tmp_path / "moving.4dgs"
     fourdgs.write(str(path), g, duration)
@@ -738,7 +748,7 @@ def test_fourdgs_animated_usd_with_time_sampled_sh_loads_with_the_documented_war
     np.testing.assert_allclose(asset.motion.times, np.arange(5) / 24)
     for k in range(5):
         state = kdf.render_at(decoded, k / 24)
-        frame = asset.motion.frame(k, asset.splats)
+        frame = asset.motion.frame_splats(k, asset.splats)
         np.testing.assert_allclose(frame.means, state["centers"], rtol=0, atol=1e-6)
         np.testing.assert_allclose(frame.opacities, np.clip(state["opacity"], 0, 1), rtol=0, atol=1e-7)
     rgb0 = kdf.render_at(decoded, 0.0)["rgb"]
@@ -795,7 +805,7 @@ def test_fourdgs_takes_the_canonical_of_our_ply_sequence_as_an_extra_frame(outpu
     slots = np.unique(g.win_lo)
     assert len(slots) == 4
     np.testing.assert_array_equal(g.positions[g.win_lo == slots[0]], seq.splats.means)  # the canonical first
-    np.testing.assert_array_equal(g.positions[g.win_lo == slots[1]], seq.motion.frame(0, seq.splats).means)
+    np.testing.assert_array_equal(g.positions[g.win_lo == slots[1]], seq.motion.frame_splats(0, seq.splats).means)
 
 
 def test_fourdgs_imports_only_the_rest_pose_of_our_animated_usd(outputs):

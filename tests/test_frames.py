@@ -63,7 +63,7 @@ def test_everything_follows_the_frame_change(seed: int, src: str, dst: str) -> N
     np.testing.assert_allclose(after, before, atol=2e-5)
     # every baked frame, seen as full splats, equals the converted frame of the original
     for k in range(asset.motion.num_frames):
-        f_in, f_out = asset.motion.frame(k, asset.splats), out.motion.frame(k, out.splats)
+        f_in, f_out = asset.motion.frame_splats(k, asset.splats), out.motion.frame_splats(k, out.splats)
         np.testing.assert_allclose(f_out.means, f_in.means @ m.T, atol=1e-5)
         np.testing.assert_allclose(
             covariances(f_out.quats, f_out.scales), m @ covariances(f_in.quats, f_in.scales) @ m.T, atol=1e-6

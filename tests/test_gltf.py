@@ -328,7 +328,9 @@ def test_field_motion_round_trip(tmp_path: Path) -> None:
     arrays = {k: (v + rng.normal(scale=0.05, size=v.shape)).astype(np.float32) for k, v in field.arrays.items()}
     field = field_mod.MotionField(config, arrays)
     asset = SplatAsset(
-        splats, field_mod.FieldMotion(field), Metadata(name="f", fps=4.0, frame="RDF", time_range=config.time_range)
+        splats,
+        field_mod.FieldDrivenMotion(field),
+        Metadata(name="f", fps=4.0, frame="RDF", time_range=config.time_range),
     )
     out = tmp_path / "field.glb"
     animus3d_io.save(asset, out)

@@ -117,7 +117,7 @@ def test_a_motion_field_reads_back_to_its_source(tmp_path: Path) -> None:
     )
     asset = SplatAsset(
         splats,
-        field_mod.FieldMotion(field),
+        field_mod.FieldDrivenMotion(field),
         animus3d_io.Metadata(name="f", fps=4.0, frame="RDF", time_range=config.time_range),
     )
     animus3d_io.save(asset, tmp_path / "f.glb", orientation="splat-transform")

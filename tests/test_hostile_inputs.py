@@ -180,7 +180,7 @@ ROW = " ".join(["0.1"] * 10 + ["1", "0", "0", "0"])
 
 
 def field_asset(seed: int = 0):
-    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig
+    from animus3d_io.field import FieldDrivenMotion, MotionField, MotionFieldConfig
     from animus3d_io.field.config import GridConfig, MLPConfig
 
     config = MotionFieldConfig(
@@ -192,7 +192,8 @@ def field_asset(seed: int = 0):
     )
     asset = random_asset(seed, n=6, sh_degree=0)
     return asset.replace(
-        motion=FieldMotion(MotionField.initial(config, seed=0)), metadata=asset.metadata.replace(frame="RUB", fps=4.0)
+        motion=FieldDrivenMotion(MotionField.initial(config, seed=0)),
+        metadata=asset.metadata.replace(frame="RUB", fps=4.0),
     )
 
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from animus3d_io import BakedMotion, Motion, Splats
-from animus3d_io.field import FieldMotion, GridConfig, MLPConfig, MotionField, MotionFieldConfig
+from animus3d_io.field import FieldDrivenMotion, GridConfig, MLPConfig, MotionField, MotionFieldConfig
 from animus3d_io.motion import frame_times
 from animus3d_io.quaternions import matrix_to_quat, quat_multiply, quat_to_matrix, slerp
 from animus3d_io.transforms import Similarity, TransformedMotion
@@ -59,7 +59,7 @@ def test_frame_and_sample_between_frames():
         quats=np.repeat(qz[:, None], 4, axis=1),
         opacities=np.stack([np.full(4, 0.2), np.full(4, 0.6)]),
     )
-    np.testing.assert_allclose(m.frame(1, c).means, c.means + 1)
+    np.testing.assert_allclose(m.frame_splats(1, c).means, c.means + 1)
     mid = m.sample(0.25, c)
     np.testing.assert_allclose(mid.means, c.means + 0.5, atol=1e-6)
     np.testing.assert_allclose(mid.quats[0], _axis_angle([0, 0, 1], 0.5), atol=1e-6)
@@ -68,7 +68,7 @@ def test_frame_and_sample_between_frames():
     np.testing.assert_allclose(m.sample(-3, c).means, c.means)
     np.testing.assert_allclose(m.sample(9, c).means, c.means + 1)
     with pytest.raises(IndexError, match="frame 2: the motion has 2 frames"):
-        m.frame(2, c)
+        m.frame_splats(2, c)
 
 
 def test_resample_keeps_linear_motion_exact():
@@ -100,10 +100,23 @@ def test_frame_times_include_the_end():
         BakedMotion(times=[0, 1], offsets=np.zeros((2, 1, 3))).resample(0, Splats.empty(1))
 
 
-def _kinds(baked: BakedMotion, field: FieldMotion, wrapped: TransformedMotion) -> list[Motion]:
+def _kinds(baked: BakedMotion, field: FieldDrivenMotion, wrapped: TransformedMotion) -> list[Motion]:
     """Every kind of motion as a :class:`Motion`: ``python -m mypy tests/test_motion.py`` rejects this
     if one of them no longer conforms to the protocol."""
     return [baked, field, wrapped]
+
+
+def _zero_field() -> MotionField:
+    """A tiny field (dpos only) whose arrays are all zero."""
+    config = MotionFieldConfig(
+        bounds_min=(-1.0, -1.0, -1.0),
+        bounds_max=(1.0, 1.0, 1.0),
+        time_range=(0.0, 1.0),
+        grid=GridConfig(resolution=(2, 2, 2, 2), multires=(1,), features=2),
+        mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1),
+        heads=("dpos",),
+    )
+    return MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()})
 
 
 def test_every_kind_of_motion_is_a_motion():
@@ -117,8 +130,31 @@ def test_every_kind_of_motion_is_a_motion():
         mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1),
         heads=("dpos",),
     )
-    field = FieldMotion(MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()}))
+    field = FieldDrivenMotion(
+        MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()})
+    )
     wrapped = TransformedMotion(field, Similarity(rotation=np.diag([1.0, -1.0, -1.0])))
     for motion in _kinds(baked, field, wrapped):
         assert isinstance(motion, Motion)
     assert [m.kind for m in _kinds(baked, field, wrapped)] == ["baked", "field", "field"]
+
+
+def test_old_names_still_work_for_one_release_with_a_deprecation_warning() -> None:
+    """One word, one meaning (issue 11): the renamed public names keep their old spelling, warning."""
+    import animus3d_io.field as field_pkg
+    from animus3d_io import SplatAsset
+    from animus3d_io.field import FieldDrivenMotion, times_for_bake
+
+    canonical = Splats.empty(2)
+    baked = BakedMotion(times=[0.0, 0.5], offsets=np.ones((2, 2, 3), np.float32))
+    with pytest.warns(DeprecationWarning, match="use frame_splats"):
+        old = baked.frame(1, canonical)
+    np.testing.assert_array_equal(old.means, baked.frame_splats(1, canonical).means)
+    with pytest.warns(DeprecationWarning, match="use ensure_valid"):
+        SplatAsset(canonical, baked).validate()
+    with pytest.warns(DeprecationWarning, match="use FieldDrivenMotion"):
+        assert field_pkg.FieldMotion is FieldDrivenMotion
+    field_asset = SplatAsset(canonical, FieldDrivenMotion(_zero_field()))
+    with pytest.warns(DeprecationWarning, match="use times_for_bake"):
+        old_times = field_pkg.bake_times(field_asset, fps=4.0)
+    np.testing.assert_array_equal(old_times, times_for_bake(field_asset, fps=4.0))

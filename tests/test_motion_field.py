@@ -11,7 +11,7 @@ from animus3d_io import Metadata, SplatAsset, validate
 from animus3d_io.errors import FormatError
 from animus3d_io.field import (
     PLANES,
-    FieldMotion,
+    FieldDrivenMotion,
     GridConfig,
     MLPConfig,
     MotionField,
@@ -265,14 +265,14 @@ def test_chunking_does_not_change_the_result():
 def test_baking_at_2t_minus_1_frames_agrees_with_evaluation():
     field = random_field(tiny_config(), seed=8, scale=0.2)
     splats = random_splats(0, 40, **IN_TINY_BOUNDS)
-    asset = SplatAsset(splats, FieldMotion(field), Metadata(name="walk"))
+    asset = SplatAsset(splats, FieldDrivenMotion(field), Metadata(name="walk"))
     frames = 2 * 16 - 1
     baked = bake(asset, frames=frames)
     assert baked.num_frames == frames
     np.testing.assert_allclose(baked.times, np.linspace(0.5, 2.5, frames))
     for k, t in enumerate(baked.times):
         moved = apply_offsets(splats, evaluate(field, splats.means, float(t)))
-        np.testing.assert_allclose(baked.frame(k, splats).means, moved.means, atol=1e-6)
+        np.testing.assert_allclose(baked.frame_splats(k, splats).means, moved.means, atol=1e-6)
         np.testing.assert_allclose(baked.quats[k], moved.quats, atol=1e-6)
         np.testing.assert_allclose(baked.scales[k], moved.scales, rtol=1e-6)
         np.testing.assert_allclose(baked.opacities[k], moved.opacities, atol=1e-6)
@@ -282,7 +282,7 @@ def test_baking_at_2t_minus_1_frames_agrees_with_evaluation():
 
 def test_bake_times_by_fps_frames_and_defaults():
     field = random_field(tiny_config(), seed=9)
-    asset = SplatAsset(random_splats(0, 5, **IN_TINY_BOUNDS), FieldMotion(field))
+    asset = SplatAsset(random_splats(0, 5, **IN_TINY_BOUNDS), FieldDrivenMotion(field))
     np.testing.assert_allclose(bake(asset, fps=2).times, [0.5, 1.0, 1.5, 2.0, 2.5])
     assert bake(asset).num_frames == field.config.frames
     np.testing.assert_allclose(bake(asset.replace(metadata=Metadata(fps=1.0))).times, [0.5, 1.5, 2.5])
@@ -297,7 +297,7 @@ def test_bake_times_by_fps_frames_and_defaults():
 def test_field_motion_cache_and_rebake():
     field = random_field(tiny_config(), seed=11, scale=0.2)
     splats = random_splats(0, 12, **IN_TINY_BOUNDS)
-    motion = FieldMotion(field)
+    motion = FieldDrivenMotion(field)
     assert motion.kind == "field" and motion.authoritative == "field"
     fresh = motion.to_baked(splats)
     assert fresh.num_frames == field.config.frames
@@ -307,21 +307,23 @@ def test_field_motion_cache_and_rebake():
     asset = rebake(SplatAsset(splats, motion), fps=4)
     assert asset.metadata.fps == 4 and asset.metadata.time_range == (0.5, 2.5)
     assert asset.motion.baked.num_frames == 9 and asset.motion.field is field
-    stale = FieldMotion(random_field(tiny_config(), seed=12, scale=0.2), fresh)
+    stale = FieldDrivenMotion(random_field(tiny_config(), seed=12, scale=0.2), fresh)
     problems = stale.cache_problems(splats)
     assert problems and problems[0].attribute == "motion.baked.offsets"
     np.testing.assert_allclose(
-        motion.sample(1.3, splats).means, bake_field(field, splats, np.array([1.3])).frame(0, splats).means, atol=1e-6
+        motion.sample(1.3, splats).means,
+        bake_field(field, splats, np.array([1.3])).frame_splats(0, splats).means,
+        atol=1e-6,
     )
 
 
 def test_validate_reports_a_bad_cache_under_motion_baked():
     field = MotionField.initial(tiny_config())
     splats = random_splats(0, 6, **IN_TINY_BOUNDS)
-    good = FieldMotion(field).to_baked(splats)
+    good = FieldDrivenMotion(field).to_baked(splats)
     wrong = good.__class__(times=good.times, offsets=good.offsets[:, :5])
-    assert validate(SplatAsset(splats, FieldMotion(field, good))) == []
-    problems = validate(SplatAsset(splats, FieldMotion(field, wrong)))
+    assert validate(SplatAsset(splats, FieldDrivenMotion(field, good))) == []
+    problems = validate(SplatAsset(splats, FieldDrivenMotion(field, wrong)))
     assert [p.attribute for p in problems] == ["motion.baked.offsets"]
 
 

@@ -21,7 +21,7 @@ import pytest
 
 import animus3d_io
 from animus3d_io import Metadata, SplatAsset, Splats
-from animus3d_io.field import FieldMotion, bake, evaluate_many, field_view, rebake
+from animus3d_io.field import FieldDrivenMotion, bake, evaluate_many, field_view, rebake
 from animus3d_io.motion import Motion
 from animus3d_io.quaternions import quat_to_matrix
 from animus3d_io.transforms import TransformedMotion, convert_frame, transform_asset
@@ -49,7 +49,7 @@ def _field_asset(seed: int = 0, n: int = 24, frame: str = "RDF", fps: float | No
     """An asset whose random field moves every splat: Δx, Δq, Δs and Δo are all non-zero."""
     field = random_field(tiny_config(), seed=seed, scale=0.5)
     splats = random_splats(seed, n, **IN_TINY_BOUNDS)
-    asset = SplatAsset(splats, FieldMotion(field), Metadata(name="walk", fps=fps, frame=frame))
+    asset = SplatAsset(splats, FieldDrivenMotion(field), Metadata(name="walk", fps=fps, frame=frame))
     dq = evaluate_many(field, asset.splats.means, TIMES).dquats
     assert np.abs(dq).max() > 0.05  # the test is only meaningful when the field really turns splats
     return asset
@@ -183,8 +183,8 @@ def test_field_sees_its_own_canonical_splats_after_every_frame_change(monkeypatc
     assert out.time_range == asset.motion.time_range
     for k, t in enumerate(TIMES):
         _assert_same_splats(
-            baked.frame(k, out.splats),
-            _converted(want.frame(k, asset.splats), "RDF", target),
+            baked.frame_splats(k, out.splats),
+            _converted(want.frame_splats(k, asset.splats), "RDF", target),
             what=f"{target} frame {k}",
         )
         got = out.splats_at(t)
@@ -206,8 +206,8 @@ def test_field_sees_its_own_canonical_splats_through_chains(monkeypatch, chain):
     spy.assert_all_exactly(asset.splats)
     for k in range(TIMES.size):
         _assert_same_splats(
-            baked.frame(k, out.splats),
-            _converted(want.frame(k, asset.splats), "RDF", target),
+            baked.frame_splats(k, out.splats),
+            _converted(want.frame_splats(k, asset.splats), "RDF", target),
             what=f"{chain} frame {k}",
         )
     # the default bake (metadata fps over the field's range) and the field's own bake agree too
@@ -216,8 +216,8 @@ def test_field_sees_its_own_canonical_splats_through_chains(monkeypatch, chain):
     own = asset.motion.to_baked(asset.splats, default.times)
     for k in range(default.num_frames):
         np.testing.assert_allclose(
-            _rotations(default.frame(k, out.splats).quats),
-            _rotations(_converted(own.frame(k, asset.splats), "RDF", target).quats),
+            _rotations(default.frame_splats(k, out.splats).quats),
+            _rotations(_converted(own.frame_splats(k, asset.splats), "RDF", target).quats),
             atol=2e-5,
         )
 
@@ -236,12 +236,14 @@ def test_field_sees_its_own_canonical_splats_through_a_general_similarity(monkey
     for k in range(TIMES.size):
         ref = convert_frame(
             transform_asset(
-                convert_frame(SplatAsset(want.frame(k, asset.splats), None, asset.metadata.replace(fps=None)), "RUB"),
+                convert_frame(
+                    SplatAsset(want.frame_splats(k, asset.splats), None, asset.metadata.replace(fps=None)), "RUB"
+                ),
                 matrix,
             ),
             "FLU",
         ).splats
-        got = baked.frame(k, out.splats)
+        got = baked.frame_splats(k, out.splats)
         np.testing.assert_allclose(got.means, ref.means, atol=2e-5)
         np.testing.assert_allclose(_rotations(got.quats), _rotations(ref.quats), atol=2e-5)
         np.testing.assert_allclose(got.scales, ref.scales, rtol=2e-5)
@@ -265,11 +267,15 @@ def test_bake_and_rebake_of_a_wrapped_field(monkeypatch):
     spy.assert_all_exactly(asset.splats)
     want = asset.motion.to_baked(asset.splats, TIMES)
     for k in range(TIMES.size):
-        _assert_same_splats(got.frame(k, rub.splats), _converted(want.frame(k, asset.splats), "RDF", "RUB"))
+        _assert_same_splats(
+            got.frame_splats(k, rub.splats), _converted(want.frame_splats(k, asset.splats), "RDF", "RUB")
+        )
     cache = again.motion.to_baked(again.splats)
     own = asset.motion.to_baked(asset.splats, cache.times)
     for k in range(cache.num_frames):
-        _assert_same_splats(cache.frame(k, again.splats), _converted(own.frame(k, asset.splats), "RDF", "RUB"))
+        _assert_same_splats(
+            cache.frame_splats(k, again.splats), _converted(own.frame_splats(k, asset.splats), "RDF", "RUB")
+        )
     assert field_view(again.motion).cache_problems(again.splats) == []
 
 
@@ -288,9 +294,9 @@ def test_rdf_field_asset_saved_and_loaded_keeps_its_rotations(tmp_path, suffix):
     own = asset.motion.to_baked(asset.splats, stored.times)
     fresh = bake(back, times=stored.times)  # evaluated again from the stored field (to_baked would return the cache)
     for k in range(stored.num_frames):
-        want = _converted(own.frame(k, asset.splats), "RDF", frame)
+        want = _converted(own.frame_splats(k, asset.splats), "RDF", frame)
         for name, baked in (("stored", stored), ("re-evaluated", fresh)):
-            got = baked.frame(k, back.splats)
+            got = baked.frame_splats(k, back.splats)
             np.testing.assert_allclose(
                 _rotations(got.quats), _rotations(want.quats), atol=1e-4, err_msg=f"{name} frame {k}"
             )
@@ -302,5 +308,5 @@ def test_rdf_field_asset_saved_and_loaded_keeps_its_rotations(tmp_path, suffix):
         np.testing.assert_allclose(got.means, want.means, atol=1e-4, err_msg=f"t={t}")
     assert field_view(back.motion).cache_problems(back.splats) == []
     home = convert_frame(back, "RDF")  # back in the field's frame: the field itself, on its own splats
-    assert isinstance(home.motion, FieldMotion)
+    assert isinstance(home.motion, FieldDrivenMotion)
     np.testing.assert_allclose(home.splats.quats, asset.splats.quats, atol=1e-6)  # sign included

@@ -22,7 +22,7 @@ import animus3d_io
 from animus3d_io import Metadata, SplatAsset
 from animus3d_io.errors import FormatError
 from animus3d_io.field import (
-    FieldMotion,
+    FieldDrivenMotion,
     GridConfig,
     MLPConfig,
     MotionField,
@@ -222,7 +222,7 @@ def test_a_failed_save_leaves_nothing_behind(tmp_path):
 # ---------------------------------------------------------------------------------- the bake command
 def _field_asset(n=10) -> SplatAsset:
     field = random_field(tiny_config(), seed=4, scale=0.2)
-    return SplatAsset(random_splats(0, n, **IN_TINY_BOUNDS), FieldMotion(field), Metadata(name="walk", fps=8.0))
+    return SplatAsset(random_splats(0, n, **IN_TINY_BOUNDS), FieldDrivenMotion(field), Metadata(name="walk", fps=8.0))
 
 
 def test_bake_command_rebakes_at_the_requested_rate(tmp_path, capsys):
@@ -263,11 +263,11 @@ NO_TORCH = textwrap.dedent("""
     import sys
     sys.modules["torch"] = None  # any import of torch now fails
     import json, numpy as np, animus3d_io
-    from animus3d_io.field import FieldMotion, bake
+    from animus3d_io.field import FieldDrivenMotion, bake
     from animus3d_io.transforms import TransformedMotion
     asset = animus3d_io.load(sys.argv[1])
     inner = asset.motion.inner if isinstance(asset.motion, TransformedMotion) else asset.motion
-    assert isinstance(inner, FieldMotion), type(asset.motion)
+    assert isinstance(inner, FieldDrivenMotion), type(asset.motion)
     times = inner.field.config.frame_times(int(sys.argv[2]))
     baked = asset.motion.to_baked(asset.splats, times)
     np.save(sys.argv[3], baked.offsets)
@@ -293,16 +293,16 @@ def test_trained_field_survives_usd_and_gltf_and_rebakes_without_torch(tmp_path,
         opt.step()
     field = module.to_field()
     splats = random_splats(0, 24, **IN_TINY_BOUNDS)
-    asset = SplatAsset(splats, FieldMotion(field), Metadata(name="walk", fps=8.0, frame=frame))
+    asset = SplatAsset(splats, FieldDrivenMotion(field), Metadata(name="walk", fps=8.0, frame=frame))
     path = tmp_path / f"walk{suffix}"
     animus3d_io.save(asset, path)
     back = animus3d_io.load(path)
     motion = back.motion
     rotation = CoordinateFrame(frame).matrix_to(back.metadata.frame)
     if frame == "RUB":
-        assert isinstance(motion, FieldMotion), type(motion)
+        assert isinstance(motion, FieldDrivenMotion), type(motion)
     else:
-        assert isinstance(motion, TransformedMotion) and isinstance(motion.inner, FieldMotion), type(motion)
+        assert isinstance(motion, TransformedMotion) and isinstance(motion.inner, FieldDrivenMotion), type(motion)
         motion = motion.inner
     assert _bits_equal(motion.field, field)
     out = tmp_path / "offsets.npy"

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 torch = pytest.importorskip("torch")
 
 from animus3d_io.field import (  # noqa: E402
-    FieldMotion,
+    FieldDrivenMotion,
     GridConfig,
     MLPConfig,
     MotionFieldConfig,
@@ -103,7 +103,7 @@ def test_names_map_one_to_one_and_round_trip_bit_exact():
     assert len(module.grid_parameters()) + len(module.mlp_parameters()) == len(list(module.parameters()))
     back = module.to_field()
     assert back.equals(field)
-    assert FieldMotion(back).field.config == cfg
+    assert FieldDrivenMotion(back).field.config == cfg
 
 
 def test_trained_parameters_come_back_through_to_field():

@@ -115,12 +115,15 @@ def test_sequence_frames_are_written_in_rdf(tmp_path: Path) -> None:
     rdf = convert_frame(asset, "RDF")
     np.testing.assert_array_equal(_means(folder / "canonical.ply"), rdf.splats.means)
     for k, entry in enumerate(manifest["frames"]):
-        np.testing.assert_array_equal(_means(folder / entry["file"]), rdf.motion.frame(k, rdf.splats).means)
+        np.testing.assert_array_equal(_means(folder / entry["file"]), rdf.motion.frame_splats(k, rdf.splats).means)
         assert "animus3d frame RDF" in PlyData.read(str(folder / entry["file"])).comments
     back = convert_frame(animus3d_io.load(folder), "RUB")
     for k in range(3):
         np.testing.assert_allclose(
-            back.motion.frame(k, back.splats).means, asset.motion.frame(k, asset.splats).means, rtol=0, atol=1e-6
+            back.motion.frame_splats(k, back.splats).means,
+            asset.motion.frame_splats(k, asset.splats).means,
+            rtol=0,
+            atol=1e-6,
         )
 
 
@@ -129,7 +132,7 @@ def test_sequence_frame_asset_keeps_the_assets_frame(tmp_path: Path) -> None:
     folder = tmp_path / "walk"
     animus3d_io.save(asset, folder, frame="asset")
     assert json.loads((folder / "sequence.json").read_text())["frame"] == "RUB"
-    np.testing.assert_array_equal(_means(folder / "frame_0001.ply"), asset.motion.frame(1, asset.splats).means)
+    np.testing.assert_array_equal(_means(folder / "frame_0001.ply"), asset.motion.frame_splats(1, asset.splats).means)
     assert animus3d_io.load(folder).metadata.frame.code == "RUB"
 
 

@@ -35,7 +35,7 @@ def assert_motion_round_trip(got: SplatAsset, want: SplatAsset) -> None:
         o = wm.offsets[k].astype(np.float64)
         tol = 2 * EPS * (np.abs(c) + np.abs(o)) + TINY
         assert np.all(np.abs(gm.offsets[k] - o) <= tol)
-        g, w = gm.frame(k, got.splats), wm.frame(k, want.splats)
+        g, w = gm.frame_splats(k, got.splats), wm.frame_splats(k, want.splats)
         assert_round_trip(g.replace(means=w.means), w)
 
 
@@ -76,7 +76,7 @@ def test_layout_manifest_and_independent_frame_files(tmp_path: Path) -> None:
     assert [f["time"] for f in manifest["frames"]] == asset.motion.times.tolist()
     for k, entry in enumerate(manifest["frames"]):  # each frame is a plain 3DGS PLY (plyfile reads it)
         v = PlyData.read(str(folder / entry["file"]))["vertex"].data
-        frame = asset.motion.frame(k, asset.splats)
+        frame = asset.motion.frame_splats(k, asset.splats)
         np.testing.assert_array_equal(v["x"], frame.means[:, 0])
         np.testing.assert_array_equal(v["rot_1"], frame.quats[:, 1])
         np.testing.assert_array_equal(v["red"], asset.splats.extras["red"])
@@ -151,7 +151,7 @@ def test_frames_may_not_change_colour_unless_asked(tmp_path: Path) -> None:
     asset = random_asset(n=4, frames=2, sh_degree=1)
     animus3d_io.save(asset, folder)
     recoloured = asset.splats.replace(sh=asset.splats.sh + np.float32(0.5))
-    ply.write_splats(asset.motion.frame(1, recoloured), folder / "frame_0001.ply")
+    ply.write_splats(asset.motion.frame_splats(1, recoloured), folder / "frame_0001.ply")
     with pytest.raises(
         FormatError,
         match=r"frame_0001\.ply: element 'vertex': row 0: property 'f_dc_0': "

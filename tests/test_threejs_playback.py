@@ -102,7 +102,7 @@ def expected_positions(asset: SplatAsset, times: list[float], hold: bool) -> np.
     for t in times:
         if hold:
             k = int(np.searchsorted(m.times, t, side="right")) - 1
-            means = m.frame(k, asset.splats).means
+            means = m.frame_splats(k, asset.splats).means
         else:
             means = m.sample(t, asset.splats).means
         rows.append(np.asarray(means, np.float64) @ to_rub.T)

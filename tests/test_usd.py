@@ -363,7 +363,7 @@ def test_motion_field_embedded_bit_for_bit(tmp_path: Path) -> None:
     }
     f = field.MotionField(cfg, arrays)
     base = random_asset(seed=13, n=6, frames=0, name="asset13", **USD)
-    asset = base.replace(motion=field.FieldMotion(f), metadata=base.metadata.replace(fps=None))
+    asset = base.replace(motion=field.FieldDrivenMotion(f), metadata=base.metadata.replace(fps=None))
     for suffix in (".usda", ".usdc", ".usdz"):
         path = tmp_path / f"field{suffix}"
         a3.save(asset, path)
@@ -390,7 +390,7 @@ def test_field_through_frame_change_keeps_the_field(tmp_path: Path) -> None:
     )
     f = field.MotionField.initial(cfg, seed=4)
     base = random_asset(seed=14, n=4, frames=0, frame="RDF", provenance=PROVENANCE)
-    asset = base.replace(motion=field.FieldMotion(f))
+    asset = base.replace(motion=field.FieldDrivenMotion(f))
     path = tmp_path / "rdf_field.usda"
     a3.save(asset, path)
     got = a3.load(path)
@@ -423,7 +423,7 @@ def test_field_reads_without_the_schema_plugin(tmp_path: Path) -> None:
     f = field.MotionField.initial(cfg, seed=5)
     base = random_asset(seed=15, n=4, frames=0, **USD)
     path = tmp_path / "f.usdc"
-    a3.save(base.replace(motion=field.FieldMotion(f)), path)
+    a3.save(base.replace(motion=field.FieldDrivenMotion(f)), path)
     out = subprocess.run([sys.executable, "-c", _WITHOUT_PLUGIN, str(path)], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["field", str(sum(v.size for v in f.arrays.values()))]
 

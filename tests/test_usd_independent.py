@@ -66,7 +66,7 @@ def test_time_samples_and_stage_timing(written) -> None:
         assert list(attr.GetTimeSamples()) == codes, attr.GetName()
     assert gs.GetRadianceSphericalHarmonicsCoefficientsAttr().GetNumTimeSamples() == 0
     for k, code in enumerate(codes):
-        frame = motion.frame(k, asset.splats)
+        frame = motion.frame_splats(k, asset.splats)
         np.testing.assert_array_equal(np.array(gs.GetPositionsAttr().Get(code), np.float32), frame.means)
         np.testing.assert_array_equal(_quats(gs.GetOrientationsAttr().Get(code)), frame.quats)
         np.testing.assert_array_equal(np.array(gs.GetScalesAttr().Get(code), np.float32), frame.scales)
@@ -94,7 +94,7 @@ def test_extent_bounds_every_3_sigma_ellipsoid_at_every_sample(written) -> None:
     prim = stage.GetDefaultPrim().GetChild("Splats")
     cache = UsdGeom.BBoxCache(Usd.TimeCode.Default(), [UsdGeom.Tokens.default_])
     for k, code in enumerate([None, *list(asset.motion.times * asset.metadata.fps)]):
-        splats = asset.splats if code is None else asset.motion.frame(k - 1, asset.splats)
+        splats = asset.splats if code is None else asset.motion.frame_splats(k - 1, asset.splats)
         cache.SetTime(Usd.TimeCode.Default() if code is None else Usd.TimeCode(code))
         box = cache.ComputeLocalBound(prim).ComputeAlignedRange()
         assert not box.IsEmpty()

@@ -1,5 +1,5 @@
 """The motion field as data: :class:`MotionField`, a frozen config plus named float32 arrays.
-As an asset's motion it is wrapped by :class:`animus3d_io.field.motion.FieldMotion`."""
+As an asset's motion it is wrapped by :class:`animus3d_io.field.motion.FieldDrivenMotion`."""
 
 from __future__ import annotations
 

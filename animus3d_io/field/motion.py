@@ -1,6 +1,6 @@
-"""The motion field as an asset's motion: :class:`FieldMotion` (a field plus its baked-frame cache),
+"""The motion field as an asset's motion: :class:`FieldDrivenMotion` (a field plus its baked-frame cache),
 :func:`field_view` (the one way to find the field inside any motion, also through a frame change),
-and baking an asset's field (:func:`bake`, :func:`rebake`, :func:`bake_times`).
+and baking an asset's field (:func:`bake`, :func:`rebake`, :func:`times_for_bake`).
 
 Layers: :mod:`.model` holds the field's data, :mod:`.evaluate` evaluates it, :mod:`.bake` bakes it
 into frames (pure functions); this module puts it in an asset.
@@ -9,6 +9,7 @@ into frames (pure functions); this module puts it in an asset.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -27,12 +28,12 @@ if TYPE_CHECKING:
     from ..asset import SplatAsset
 
 
-class FieldMotion:
+class FieldDrivenMotion:
     """An asset motion given by a :class:`MotionField`, with an optional cache of baked frames.
 
     The field is authoritative: :attr:`baked` only caches frames baked from it (writers may also
     write them as plain frames for readers that do not know the field). ``asset.motion`` may hold
-    a FieldMotion wherever it may hold a :class:`~animus3d_io.motion.BakedMotion`.
+    a FieldDrivenMotion wherever it may hold a :class:`~animus3d_io.motion.BakedMotion`.
 
     Args:
         field: the motion field.
@@ -66,9 +67,9 @@ class FieldMotion:
         names = {"dpos": "means", "drot": "quats", "dscale": "scales", "dopacity": "opacities"}
         return tuple(names[h] for h in self.field.config.head_names)
 
-    def with_baked(self, baked: BakedMotion | None) -> FieldMotion:
+    def with_baked(self, baked: BakedMotion | None) -> FieldDrivenMotion:
         """A copy whose cache is ``baked``."""
-        return FieldMotion(self.field, baked)
+        return FieldDrivenMotion(self.field, baked)
 
     def to_baked(self, canonical: Splats, times: np.ndarray | None = None) -> BakedMotion:
         """Baked frames of ``canonical``.
@@ -158,7 +159,7 @@ class FieldMotion:
 
     def __repr__(self) -> str:
         cache = "no cache" if self.baked is None else f"{self.baked.num_frames} baked frames"
-        return f"FieldMotion({self.field!r}, {cache})"
+        return f"FieldDrivenMotion({self.field!r}, {cache})"
 
 
 @dataclass(frozen=True)
@@ -166,12 +167,12 @@ class FieldView:
     """Where the motion field of an asset's motion sits.
 
     Attributes:
-        motion: the :class:`FieldMotion` (the field and its cache, in the field's own frame).
+        motion: the :class:`FieldDrivenMotion` (the field and its cache, in the field's own frame).
         sim: the similarity from the field's frame to the asset's, or None when they are the same.
         outer: the motion as the asset holds it (``motion`` itself, or the frame change around it).
     """
 
-    motion: FieldMotion
+    motion: FieldDrivenMotion
     sim: Similarity | None
     outer: Motion
 
@@ -195,11 +196,11 @@ class FieldView:
         return baked if self.sim is None else transform_baked(baked, self.sim)
 
     def cache_problems(self, canonical: Splats, atol: float = 1e-4) -> list[Problem]:
-        """Whether the field's baked cache agrees with the field (:meth:`FieldMotion.cache_problems`),
+        """Whether the field's baked cache agrees with the field (:meth:`FieldDrivenMotion.cache_problems`),
         checked on the canonical splats the field sees."""
         return self.motion.cache_problems(self.field_canonical(canonical), atol)
 
-    def rewrap(self, motion: FieldMotion) -> Motion:
+    def rewrap(self, motion: FieldDrivenMotion) -> Motion:
         """``motion`` (a field motion in the same frame as this one) placed where this one sits."""
         if isinstance(self.outer, TransformedMotion):
             return dataclasses.replace(self.outer, inner=motion)
@@ -207,11 +208,11 @@ class FieldView:
 
 
 def field_view(motion: Motion | None) -> FieldView | None:
-    """The motion field inside ``motion`` (itself a :class:`FieldMotion`, or one behind a frame
+    """The motion field inside ``motion`` (itself a :class:`FieldDrivenMotion`, or one behind a frame
     change), or None when it holds none (static, baked frames)."""
-    if isinstance(motion, FieldMotion):
+    if isinstance(motion, FieldDrivenMotion):
         return FieldView(motion, None, motion)
-    if isinstance(motion, TransformedMotion) and isinstance(motion.inner, FieldMotion):
+    if isinstance(motion, TransformedMotion) and isinstance(motion.inner, FieldDrivenMotion):
         return FieldView(motion.inner, motion.sim, motion)
     return None
 
@@ -224,7 +225,7 @@ def _require_view(asset: SplatAsset) -> FieldView:
     return view
 
 
-def bake_times(
+def times_for_bake(
     asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None, frames: int | None = None
 ) -> np.ndarray:
     """The ``[T]`` seconds :func:`bake` uses (at most one of ``times``, ``fps``, ``frames``).
@@ -257,13 +258,13 @@ def bake_times(
 def bake(
     asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None, frames: int | None = None
 ) -> BakedMotion:
-    """Bake an asset's motion field, in the asset's frame (see :func:`bake_times` for which times).
+    """Bake an asset's motion field, in the asset's frame (see :func:`times_for_bake` for which times).
 
     Raises:
         ValueError: the asset's motion holds no field, or the times are invalid.
     """
     view = _require_view(asset)
-    inner = bake_field(view.field, view.field_canonical(asset.splats), bake_times(asset, times, fps, frames))
+    inner = bake_field(view.field, view.field_canonical(asset.splats), times_for_bake(asset, times, fps, frames))
     return view.to_asset_frame(inner)
 
 
@@ -274,7 +275,7 @@ def rebake(asset: SplatAsset, fps: float | None = None, frames: int | None = Non
     ``frames``) and its ``time_range`` the field's. A frame change around the field is kept.
     """
     view = _require_view(asset)
-    times = bake_times(asset, fps=fps, frames=frames)
+    times = times_for_bake(asset, fps=fps, frames=frames)
     inner_baked = bake_field(view.field, view.field_canonical(asset.splats), times)
     t0, t1 = view.field.time_range
     if fps is not None:
@@ -285,3 +286,18 @@ def rebake(asset: SplatAsset, fps: float | None = None, frames: int | None = Non
         rate = (times.size - 1) / (t1 - t0)
     metadata = asset.metadata.replace(fps=rate, time_range=(t0, t1))
     return asset.replace(motion=view.rewrap(view.motion.with_baked(inner_baked)), metadata=metadata)
+
+
+def bake_times(
+    asset: SplatAsset, times: np.ndarray | None = None, fps: float | None = None, frames: int | None = None
+) -> np.ndarray:
+    """Deprecated name of :func:`times_for_bake` (it bakes nothing)."""
+    warnings.warn("animus3d_io.field.bake_times is deprecated; use times_for_bake", DeprecationWarning, 2)
+    return times_for_bake(asset, times, fps, frames)
+
+
+def __getattr__(name: str) -> object:
+    if name == "FieldMotion":  # deprecated: "FieldMotion" and "MotionField" named different things
+        warnings.warn("FieldMotion is deprecated; use FieldDrivenMotion", DeprecationWarning, 2)
+        return FieldDrivenMotion
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -749,7 +749,7 @@ def _keyframe_blob(asset: SplatAsset, path: Path, opts: FourdgsWriteOptions, los
         rate = f"{fps:g} fps" if fps else "irregular times"
         losses.add(f"the {asset.motion.kind!r} motion, stored as {baked.num_frames} baked frames ({rate})")
     canonical = asset.splats
-    first = baked.frame(0, canonical)
+    first = baked.frame_splats(0, canonical)
     if not all(
         np.array_equal(getattr(first, a), getattr(canonical, a)) for a in ("means", "quats", "scales", "opacities")
     ):
@@ -776,7 +776,7 @@ def _keyframe_blob(asset: SplatAsset, path: Path, opts: FourdgsWriteOptions, los
     rdf_baked = rdf.baked_motion()  # convert_frame keeps baked frames baked: the turned frames themselves
     if rdf_baked is None:
         raise FormatError("a keyframe-delta file needs a motion", path=path)
-    frames = [rdf_baked.frame(k, rdf.splats) for k in range(baked.num_frames)]
+    frames = [rdf_baked.frame_splats(k, rdf.splats) for k in range(baked.num_frames)]
     _check_grid(
         np.concatenate([f.means for f in frames]), np.concatenate([f.scales for f in frames]), opts.profile, path
     )

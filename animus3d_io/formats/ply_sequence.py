@@ -438,5 +438,5 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     ply.write_splats(asset.splats, tmp / CANONICAL, md, ascii=ascii)
     if baked is not None:  # a static asset has no frames
         for k, entry in enumerate(progress(manifest["frames"], desc="writing frames", total=len(times))):
-            ply.write_splats(baked.frame(k, asset.splats), tmp / entry["file"], md, ascii=ascii)
+            ply.write_splats(baked.frame_splats(k, asset.splats), tmp / entry["file"], md, ascii=ascii)
     (tmp / MANIFEST).write_text(text + "\n", encoding="utf-8")

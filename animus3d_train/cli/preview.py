@@ -119,7 +119,7 @@ def asset_frames(asset: SplatAsset, fps: float | None = None) -> tuple[list[Spla
             rate = own
         elif own is not None and abs(own - rate) > 1e-3 * rate:
             baked = baked.resample(rate, asset.splats)
-    return [baked.frame(k, asset.splats) for k in range(baked.num_frames)], rate
+    return [baked.frame_splats(k, asset.splats) for k in range(baked.num_frames)], rate
 
 
 def render_asset_frames(

@@ -135,7 +135,7 @@ def seed_assets() -> dict[str, SplatAsset]:
 
 def field_asset(seed: int = 15) -> SplatAsset:
     """16 splats moved by a tiny motion field (3 frames at 4 fps, a 3³×2 grid, 4-wide MLPs), in RUB."""
-    from animus3d_io.field import FieldMotion, MotionField, MotionFieldConfig
+    from animus3d_io.field import FieldDrivenMotion, MotionField, MotionFieldConfig
     from animus3d_io.field.config import GridConfig, MLPConfig
     from tests.strategies import random_asset
 
@@ -148,7 +148,7 @@ def field_asset(seed: int = 15) -> SplatAsset:
     )
     asset = random_asset(seed, n=16, sh_degree=0, name="field")
     return asset.replace(
-        motion=FieldMotion(MotionField.initial(config, seed=seed)),
+        motion=FieldDrivenMotion(MotionField.initial(config, seed=seed)),
         metadata=asset.metadata.replace(frame="RUB", fps=4.0),
     )
 

@@ -243,7 +243,7 @@ def _vendor_arrays(reader: AccessorReader, spec: dict[str, Any], where: str, dty
 
 
 def _field_motion(reader: AccessorReader, spec: dict[str, Any], baked: BakedMotion | None) -> Any:
-    from ...field import FieldMotion, MotionField
+    from ...field import FieldDrivenMotion, MotionField
     from ...field.storage import check_parameter_count, config_from_json
 
     where = f"extensions.{VENDOR}.motionField"
@@ -261,7 +261,7 @@ def _field_motion(reader: AccessorReader, spec: dict[str, Any], baked: BakedMoti
     sim = Similarity.from_matrix(matrix)
     if baked is not None and not sim.is_identity:
         baked = untransform_baked(baked, sim)  # the cache lives in the field's own frame (signs kept)
-    motion = FieldMotion(MotionField(config, arrays, source=str(reader.path)), baked)
+    motion = FieldDrivenMotion(MotionField(config, arrays, source=str(reader.path)), baked)
     return motion if sim.is_identity else TransformedMotion(motion, sim)
 
 

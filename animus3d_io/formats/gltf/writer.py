@@ -240,7 +240,7 @@ def _write_flipbook(
     times, shift = _time_accessor(b, m.times)
     frame_nodes, samplers, channels = [], [], []
     for k in range(t):
-        f = m.frame(k, s)
+        f = m.frame_splats(k, s)
         attrs = _primitive_attributes(b, f, opts, color_space, shared).attrs
         mesh = b.add_mesh({"name": f"frame_{k:04d}", "primitives": [_primitive(attrs, color_space)]})
         frame_node: dict[str, Any] = {"name": f"frame_{k:04d}", "mesh": mesh}

@@ -84,7 +84,7 @@ def write_fallback(
     if baked is not None:
         points_attr, widths_attr, extent_attr = pts.GetPointsAttr(), pts.GetWidthsAttr(), pts.GetExtentAttr()
         for k, code in enumerate(codes):
-            frame = baked.frame(k, canonical)
+            frame = baked.frame_splats(k, canonical)
             tc = Usd.TimeCode(float(code))
             points_attr.Set(to_vt("point3f[]", frame.means), tc)
             w = widths_from_scales(frame.scales) if baked.scales is not None else widths

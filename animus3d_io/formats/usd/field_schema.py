@@ -162,8 +162,8 @@ def read_field(prim: Usd.Prim, baked: BakedMotion | None, source: str) -> Motion
         matrix = np.array(transform_attr.Get(), dtype=np.float64).T
         sim = Similarity.from_matrix(matrix)
         inner_baked = None if baked is None else untransform_baked(baked, sim)  # quaternion signs kept
-        return TransformedMotion(field_module.FieldMotion(field, inner_baked), sim)
-    return field_module.FieldMotion(field, baked)
+        return TransformedMotion(field_module.FieldDrivenMotion(field, inner_baked), sim)
+    return field_module.FieldDrivenMotion(field, baked)
 
 
 def _recorded_shape(value: Any, source: str, where: str, attribute: str) -> tuple[int, ...] | None:

@@ -208,7 +208,7 @@ def build_stage(asset: SplatAsset, path: Path, file_format: str, options: UsdWri
     if baked is not None and codes is not None:  # codes are baked's times, in time codes
         for k, code in enumerate(codes):
             tc = Usd.TimeCode(float(code))
-            frame = baked.frame(k, canonical)
+            frame = baked.frame_splats(k, canonical)
             w.set(L.POSITIONS, frame.means, tc)
             if baked.quats is not None:
                 w.set(L.ORIENTATIONS, frame.quats, tc)

@@ -163,7 +163,12 @@ def _fits(value: Any, template: Any) -> bool:
     if template is None or isinstance(template, bool):
         return value is None or isinstance(value, bool)
     if isinstance(template, (int, float)):
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return False
+        try:
+            return math.isfinite(float(value))
+        except OverflowError:  # an integer of hundreds of digits: no float holds it
+            return False
     if isinstance(template, (list, tuple)):
         return (
             isinstance(value, list)
@@ -189,8 +194,10 @@ def check_param_groups(state: Path, groups: list[Any], template: list[dict[str, 
             if key not in group:
                 raise CheckpointError(f"{state}: 'param_groups'[{index}]: missing {key!r}")
             if not _fits(group[key], value):
+                shown = repr(group[key])
+                shown = shown if len(shown) <= 40 else f"{shown[:10]}…({len(shown)} characters)"
                 raise CheckpointError(
-                    f"{state}: 'param_groups'[{index}][{key!r}] is {group[key]!r}: expected a value like {value!r}"
+                    f"{state}: 'param_groups'[{index}][{key!r}] is {shown}: expected a value like {value!r}"
                 )
 
 

@@ -57,6 +57,19 @@ def _gltf_buffer_name_too_long(tmp: Path) -> Path:
     return path
 
 
+def _gltf_foreign_color_space_a_number(tmp: Path) -> Path:
+    """Found by the 30-minute run: another tool's glTF (no vendor extension) with ``colorSpace: 0`` was read
+    into an asset that failed validation."""
+    path = tmp / "h.gltf"
+    animus3d_io.save(random_asset(3, n=6, sh_degree=0), path)
+    doc = json.loads(path.read_text())
+    del doc["extensions"]["ANIMUS3D_splat_asset"]
+    doc["extensionsUsed"] = [e for e in doc["extensionsUsed"] if e != "ANIMUS3D_splat_asset"]
+    doc["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]["colorSpace"] = 0
+    path.write_text(json.dumps(doc))
+    return path
+
+
 def _usd_sh_of_another_type(tmp: Path) -> Path:
     """The SH attribute of another type than the schema's: the error named no file (its attribute had no path)."""
     pytest.importorskip("pxr")
@@ -66,6 +79,12 @@ def _usd_sh_of_another_type(tmp: Path) -> Path:
 
 
 READER_CASES = [
+    (
+        "gltf-foreign-color-space-a-number",
+        _gltf_foreign_color_space_a_number,
+        r"h\.gltf: element 'meshes\[0\]\.primitives\.extensions\.KHR_gaussian_splatting': property 'colorSpace': "
+        r"value 0: colorSpace must be one of",
+    ),
     (
         "usda-non-utf8-byte-in-a-word",
         _usda_non_utf8_word,
@@ -218,7 +237,16 @@ def _param_group_lr_a_string(run: Path) -> None:
     _edit_json(_step(run) / "state.json", lambda b: b["param_groups"][1].update(lr="fast"))
 
 
+def _param_group_lr_a_huge_integer(run: Path) -> None:  # found by the 30-minute run (seed 0, input 14304)
+    _edit_json(_step(run) / "state.json", lambda b: b["param_groups"][0].update(lr=10**400))
+
+
 CHECKPOINT_CASES = [
+    (
+        "param-group-lr-a-huge-integer",
+        _param_group_lr_a_huge_integer,
+        r"step_000001/state\.json: 'param_groups'\[0\]\['lr'\] is 1000000000…\(401 characters\): expected a value like",
+    ),
     (
         "param-group-not-an-object",
         _param_group_not_an_object,

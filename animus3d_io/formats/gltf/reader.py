@@ -20,6 +20,7 @@ from ...activations import normalize_quats
 from ...asset import Metadata, SplatAsset
 from ...errors import FormatError
 from ...frame import GLTF, as_frame
+from ...metadata import COLOR_SPACES
 from ...motion import BakedMotion
 from ...quaternions import quat_to_matrix
 from ...splats import Splats
@@ -488,10 +489,19 @@ def _read_foreign(reader: AccessorReader) -> SplatAsset:
         base = decode_primitive(reader, prim, where)
         motion = _read_morph(reader, prim, base, node, where, None) if len(found) == 1 else None
         ext = prim["extensions"][KHR]
+        color_space = ext.get("colorSpace", "srgb_rec709_display")
+        if color_space not in COLOR_SPACES:
+            raise FormatError(
+                f"colorSpace must be one of {list(COLOR_SPACES)}",
+                path=path,
+                element=f"{where}.extensions.{KHR}",
+                attribute="colorSpace",
+                value=color_space,
+            )
         md = Metadata(
             name=doc["nodes"][node].get("name", "") or path.stem,
             frame=GLTF,
-            color_space=ext.get("colorSpace", "srgb_rec709_display"),
+            color_space=color_space,
             provenance={"generator": doc.get("asset", {}).get("generator", ""), "source": path.name},
         )
         if motion is not None:

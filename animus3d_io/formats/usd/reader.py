@@ -26,6 +26,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -76,7 +77,7 @@ def open_stage(path: Path) -> Usd.Stage:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
         text = tf_text(exc).strip()
-        detail = text.splitlines()[-1] if text else UNDECODABLE
+        detail = parse_detail(text, path) if text else UNDECODABLE
         bad = first_non_utf8(path) if UNDECODABLE in text else None
         if bad is not None:
             line, offset, byte = bad
@@ -89,6 +90,25 @@ def open_stage(path: Path) -> Usd.Stage:
     if stage is None:
         raise FormatError("USD cannot open the file", path=path)
     return stage
+
+
+_TF_MESSAGE = re.compile(r"Error in '[^']*' at line \d+ in file [^:]* : '(.*?)'\s*$", re.MULTILINE | re.DOTALL)
+_INTERNAL_NAMESPACE = re.compile(r"pxrInternal_v[0-9_]+__pxrReserved__::")
+
+
+def parse_detail(text: str, path: Path) -> str:
+    """What OpenUSD says is wrong, located: the first diagnostic that is not the generic "Failed to open
+    layer", with its ``path:line:column:`` turned into ``line L, column C:`` and USD's internal C++
+    namespaces removed; else the last line of ``text``."""
+    messages = [m.strip() for m in _TF_MESSAGE.findall(text)]
+    specific = [m for m in messages if not m.startswith("Failed to open layer")]
+    if not specific:
+        return text.splitlines()[-1].strip()
+    detail = _INTERNAL_NAMESPACE.sub("", specific[0])
+    where = re.match(rf"^{re.escape(str(path))}:(\d+):(\d+):\s*", detail)
+    if where:
+        detail = f"line {where.group(1)}, column {where.group(2)}: {detail[where.end() :]}"
+    return " ".join(detail.split())
 
 
 def first_non_utf8(path: Path) -> tuple[int, int, int] | None:

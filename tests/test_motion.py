@@ -122,17 +122,7 @@ def _zero_field() -> MotionField:
 def test_every_kind_of_motion_is_a_motion():
     c = _canon()
     baked = BakedMotion(times=[0.0, 1.0], offsets=np.zeros((2, c.count, 3)))
-    config = MotionFieldConfig(
-        bounds_min=(-1.0, -1.0, -1.0),
-        bounds_max=(1.0, 1.0, 1.0),
-        time_range=(0.0, 1.0),
-        grid=GridConfig(resolution=(2, 2, 2, 2), multires=(1,), features=2),
-        mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1),
-        heads=("dpos",),
-    )
-    field = FieldDrivenMotion(
-        MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()})
-    )
+    field = FieldDrivenMotion(_zero_field())
     wrapped = TransformedMotion(field, Similarity(rotation=np.diag([1.0, -1.0, -1.0])))
     for motion in _kinds(baked, field, wrapped):
         assert isinstance(motion, Motion)

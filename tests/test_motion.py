@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from animus3d_io import BakedMotion, Motion, Splats
-from animus3d_io.field import FieldDrivenMotion, GridConfig, MLPConfig, MotionField, MotionFieldConfig
+from animus3d_io.field import FieldDrivenMotion, GridConfig, HeadConfig, MLPConfig, MotionField, MotionFieldConfig
 from animus3d_io.motion import frame_times
 from animus3d_io.quaternions import matrix_to_quat, quat_multiply, quat_to_matrix, slerp
 from animus3d_io.transforms import Similarity, TransformedMotion
@@ -114,7 +114,7 @@ def _zero_field() -> MotionField:
         time_range=(0.0, 1.0),
         grid=GridConfig(resolution=(2, 2, 2, 2), multires=(1,), features=2),
         mlp=MLPConfig(trunk_width=4, trunk_depth=1, head_width=4, head_depth=1),
-        heads=("dpos",),
+        heads=(HeadConfig("dpos"),),
     )
     return MotionField(config, {k: np.zeros(s, np.float32) for k, s in config.array_shapes().items()})
 

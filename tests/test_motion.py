@@ -136,7 +136,7 @@ def test_old_names_still_work_for_one_release_with_a_deprecation_warning() -> No
     from animus3d_io.field import FieldDrivenMotion, times_for_bake
 
     canonical = Splats.empty(2)
-    baked = BakedMotion(times=[0.0, 0.5], offsets=np.ones((2, 2, 3), np.float32))
+    baked = BakedMotion(times=np.array([0.0, 0.5]), offsets=np.ones((2, 2, 3), np.float32))
     with pytest.warns(DeprecationWarning, match="use frame_splats"):
         old = baked.frame(1, canonical)
     np.testing.assert_array_equal(old.means, baked.frame_splats(1, canonical).means)

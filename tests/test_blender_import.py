@@ -1,4 +1,4 @@
-"""Our USD and glTF files imported into real Blender (``bpy``) 4.5 and 5.3, frame by frame.
+"""Our USD, glTF and PLY files imported into real Blender (``bpy``) 4.5 and 5.3, frame by frame.
 
 Blender-as-a-module cannot live in the project environment (PyPI ``bpy`` 4.5 needs its own
 CPython 3.11 venv, ``bpy`` 5.3 a CPython 3.13 one, ~400 MB each), so these tests run
@@ -19,6 +19,9 @@ What the two versions do with the same files:
 - Blender 5.3 imports the splat prim as a ``GAUSSIAN_SPLAT`` point cloud, once (the referenced
   ``FallbackPoints`` is invisible), and the default (flipbook) glb as one splat object per frame;
   a morph-target glb makes its importer raise.
+- Our PLY: 4.5 makes a Mesh of loose vertices with the raw PLY properties as float attributes,
+  5.3 a ``GAUSSIAN_SPLAT`` point cloud; both place the file's x, y, z unchanged (no axis
+  conversion). A PLY sequence does not play: each frame file is a static object.
 - Both show USD time code c at frame c at the scene's 24 fps, whatever ``timeCodesPerSecond`` says,
   so our codes are in 1/24 s and the asset plays at its own speed.
 """
@@ -357,4 +360,147 @@ def test_blender53_cannot_import_morph_targets_on_splats(blender53, name: str) -
     r = by_name[name]
     assert r["result"] == ["CANCELLED"] and MORPH_ERROR in r["error"]
     assert [(o["name"], o["pointcloud_type"]) for o in _objects(r, "POINTCLOUD")] == [("figure", "GAUSSIAN_SPLAT")]
+    assert not r["animates"]
+
+
+# PLY (both versions) ----------------------------------------------------------------------------
+
+PLY_FRAME = "frame_0002.ply"
+"""The PLY-sequence frame file imported on its own (the figure moved and turned from the canonical)."""
+PLY_SPLAT_ATTRIBUTES = ["position", "radiance:base", *[f"radiance:sh_{i}" for i in range(3)], "rotation", "scale"]
+"""What 5.3's PLY importer makes of a 3DGS PLY with SH degree 1: (f_dc, sigmoid(opacity)), the
+three degree-1 SH coefficients, the quaternion and exp(scale) — nothing of the raw properties."""
+
+
+def _ply_columns(path: Path) -> dict[str, np.ndarray]:
+    """The properties of a binary little-endian PLY of float vertices only, read straight from the
+    file (no reader of ours): name → ``[N]`` float64."""
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").splitlines()
+    assert "format binary_little_endian 1.0" in header
+    names = [line.split()[2] for line in header if line.startswith("property ")]
+    assert all(line.split()[1] == "float" for line in header if line.startswith("property "))
+    values = np.frombuffer(data[end:], "<f4").reshape(-1, len(names)).astype(np.float64)
+    return {name: values[:, i] for i, name in enumerate(names)}
+
+
+def _ply_expected(path: Path, out: Path) -> Path:
+    """``--expect`` for a static PLY: the file's own x, y, z as Blender world positions at time 0 (an
+    identity placement), its normalised quaternions (rot_0 = w), exp(scale) and sigmoid(opacity)."""
+    c = _ply_columns(path)
+    quats = np.stack([c[f"rot_{i}"] for i in range(4)], axis=1)
+    np.savez(
+        out,
+        times=np.zeros(1),
+        positions=np.stack([c["x"], c["y"], c["z"]], axis=1)[None],
+        fps=24.0,
+        opacities=1.0 / (1.0 + np.exp(-c["opacity"])),
+        quats=quats / np.linalg.norm(quats, axis=1, keepdims=True),
+        scales=np.exp(np.stack([c[f"scale_{i}"] for i in range(3)], axis=1)),
+    )
+    return out
+
+
+def _run_blender_ply(version: str, folder: Path) -> dict[str, dict[str, Any]]:
+    """Our default PLY, one frame file of our PLY sequence, and the sequence folder (all its PLYs
+    selected at once), each imported with the PLY importer's defaults and sampled over frames 0..7."""
+    python = _python(version)
+    asset = _asset(24.0)
+    a3.save(asset.replace(motion=None), folder / "fig.ply")
+    a3.save(asset, folder / "seq")
+    runs = [
+        (folder / "fig.ply", ["--expect", str(_ply_expected(folder / "fig.ply", folder / "fig.npz"))]),
+        (folder / "seq" / PLY_FRAME, ["--expect", str(_ply_expected(folder / "seq" / PLY_FRAME, folder / "f2.npz"))]),
+        (folder / "seq", []),
+    ]
+    reports = {}
+    for path, extra in runs:
+        cmd = [python, str(SCRIPT), str(path), f"--frames=0:{FRAMES - 1}", *extra, "--render", str(folder / "png")]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+        if done.returncode != 0:
+            pytest.fail(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-4000:]}")
+        report = json.loads(done.stdout)
+        assert report["blender"].startswith(version), report["blender"]
+        (r,) = report["files"]
+        reports["seq/" if path.is_dir() else path.name] = r
+    return reports
+
+
+@pytest.fixture(scope="module")
+def ply45(tmp_path_factory) -> dict[str, dict[str, Any]]:
+    return _run_blender_ply("4.5", tmp_path_factory.mktemp("blender45_ply"))
+
+
+@pytest.fixture(scope="module")
+def ply53(tmp_path_factory) -> dict[str, dict[str, Any]]:
+    return _run_blender_ply("5.3", tmp_path_factory.mktemp("blender53_ply"))
+
+
+PLY_OBJECT = {"4.5": ("MESH", None), "5.3": ("POINTCLOUD", "GAUSSIAN_SPLAT")}
+"""Blender version → (object type, point-cloud type) its PLY importer makes of our PLY."""
+
+
+def _check_static_ply(r: dict[str, Any], version: str, name: str) -> dict[str, Any]:
+    """One object, N points at exactly the file's x, y, z (no axis conversion), nothing animated."""
+    assert r["importer"] == "ply" and r["result"] == ["FINISHED"] and r["error"] is None
+    assert r["warnings"] == []
+    (obj,) = r["objects"]
+    kind, cloud = PLY_OBJECT[version]
+    assert (obj["name"], obj["type"], obj.get("pointcloud_type")) == (name, kind, cloud)
+    assert obj["points"] == N and obj["parent"] is None and obj["modifiers"] == []
+    assert obj["object_animation"] == [] and "shape_keys" not in obj
+    assert (r["scene"]["frame_start"], r["scene"]["frame_end"]) == (1, 250)  # the importer sets no range
+    cmp = r["comparison"]
+    assert cmp["frames"][0]["displayed"] == [name] and cmp["frames"][0]["count"] == N
+    assert cmp["max_abs_error"] == 0.0  # world position = the file's (x, y, z), bit for bit
+    assert all(s["displayed"] == [name] for s in r["sampled_frames"])
+    assert not r["animates"]
+    if version == "4.5":
+        # Loose vertices; every PLY property kept as a plain float attribute, uninterpreted.
+        assert (obj["edges"], obj["faces"]) == (0, 0)
+        raw = ["opacity", *[f"f_dc_{i}" for i in range(3)], *[f"f_rest_{i}" for i in range(9)]]
+        raw += [f"scale_{i}" for i in range(3)] + [f"rot_{i}" for i in range(4)]
+        assert sorted(obj["attributes"]) == sorted(["position", "normal", *raw])
+        assert cmp["opacities_max_abs_error"] is None and cmp["covariances_max_rel_error"] is None
+        assert r["render"]["covered_fraction"] == 0.0  # loose vertices do not render
+    else:
+        assert obj["attributes"] == PLY_SPLAT_ATTRIBUTES
+        assert cmp["covariances_max_rel_error"] < COVARIANCE_TOL  # rotation and exp(scale) as in the file
+        assert cmp["opacities_max_abs_error"] < 1e-7  # radiance:base α = sigmoid(opacity)
+        assert r["render"]["covered_fraction"] > 0.0  # Cycles renders the splats
+    return obj
+
+
+@pytest.mark.parametrize("version", ["4.5", "5.3"])
+def test_blender_imports_our_ply_as_static_points_at_the_files_coordinates(request, version: str) -> None:
+    """4.5: a Mesh of loose vertices with the raw properties; 5.3: a GAUSSIAN_SPLAT point cloud.
+    Both place the file's numbers unchanged in Blender's Z-up world (RDF data lies on its side)."""
+    r = request.getfixturevalue("ply" + version.replace(".", ""))["fig.ply"]
+    _check_static_ply(r, version, "fig")
+
+
+@pytest.mark.parametrize("version", ["4.5", "5.3"])
+def test_blender_imports_a_ply_sequence_frame_as_a_static_object(request, version: str) -> None:
+    reports = request.getfixturevalue("ply" + version.replace(".", ""))
+    r = reports[PLY_FRAME]
+    _check_static_ply(r, version, PLY_FRAME.removesuffix(".ply"))
+    # The frame's own positions, not the canonical's: the figure moved.
+    moved = np.subtract(r["sampled_frames"][0]["centroid"], reports["fig.ply"]["sampled_frames"][0]["centroid"])
+    assert np.linalg.norm(moved) > 0.1
+
+
+@pytest.mark.parametrize("version", ["4.5", "5.3"])
+def test_blender_does_not_play_a_ply_sequence_folder(request, version: str) -> None:
+    """All the folder's PLYs imported at once: one static object per file (the canonical too), all
+    shown at every frame; sequence.json means nothing to Blender."""
+    r = request.getfixturevalue("ply" + version.replace(".", ""))["seq/"]
+    assert r["result"] == ["FINISHED"] and r["error"] is None and r["warnings"] == []
+    names = ["canonical", *[f"frame_{k:04d}" for k in range(FRAMES)]]
+    kind, cloud = PLY_OBJECT[version]
+    assert [(o["name"], o["type"], o.get("pointcloud_type")) for o in r["objects"]] == [(n, kind, cloud) for n in names]
+    assert all(o["points"] == N and o["object_animation"] == [] and o["modifiers"] == [] for o in r["objects"])
+    assert (r["scene"]["frame_start"], r["scene"]["frame_end"]) == (1, 250)
+    assert [s["blender_frame"] for s in r["sampled_frames"]] == list(range(FRAMES))
+    assert all(s["displayed"] == names and s["count"] == len(names) * N for s in r["sampled_frames"])
     assert not r["animates"]

@@ -6,11 +6,13 @@ Run with a Python that has Blender as a module (PyPI ``bpy`` 4.5.x needs CPython
 
     python3.11 -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.5.15
     python3.13 -m venv /tmp/bpy53 && /tmp/bpy53/bin/pip install bpy==5.3.1
-    /tmp/bpyenv/bin/python tools/blender/check_blender_import.py walk.usdc walk.glb \
+    /tmp/bpyenv/bin/python tools/blender/check_blender_import.py walk.usdc walk.glb walk.ply walk_seq/ \
         [--expect walk.expected.npz] [--frames 0:7] [--dump-dir DIR]
 
 For every file the scene is reset to Blender's empty factory settings, the file is imported with
-the default options of ``bpy.ops.wm.usd_import`` or ``bpy.ops.import_scene.gltf``, and the report
+the default options of ``bpy.ops.wm.usd_import``, ``bpy.ops.import_scene.gltf`` or
+``bpy.ops.wm.ply_import`` (a folder: all its ``.ply`` files in one call, as when they are all
+selected in the file browser; Blender has no importer for a PLY sequence), and the report
 lists the operator result, the lines Blender printed while importing (warnings included), the
 scene's fps and frame range, every object that was created (type, parent, point count, modifiers,
 shape keys, animation curves, attributes; a point cloud's ``pointcloud_type``, which Blender 5.3
@@ -23,13 +25,13 @@ centroid.
 optionally ``time_codes_per_second`` (of the USD files; default ``fps``). Frame k is then looked up
 at the Blender frame where the importer puts time ``times[k]`` (USD: the time code
 ``times[k]·time_codes_per_second``, as Blender maps USD time codes 1:1 to frames; glTF:
-``times[k]`` × the scene's fps) — a sub-frame when that is not an integer — and the displayed points
-are compared index by index with ``positions[k]``. Optional ``colors`` ``[N, 3]`` (linear),
-``radii`` ``[N]`` (the fallback's σ̄) and ``opacities`` ``[N]`` are compared with the displayed
-objects' point attributes at the first frame, and ``quats`` ``[N, 4]`` (w, x, y, z, in the same
-world frame) with ``scales`` ``[N, 3]`` (σ) with the splats' world covariances R·diag(σ²)·Rᵀ, from
-the ``rotation`` and ``scale`` attributes that Blender 5.3 gives splats (relative to the largest
-expected entry).
+``times[k]`` × the scene's fps; PLY, which has no time, likewise) — a sub-frame when that is not
+an integer — and the displayed points are compared index by index with ``positions[k]``.
+Optional ``colors`` ``[N, 3]`` (linear), ``radii`` ``[N]`` (the fallback's σ̄) and ``opacities``
+``[N]`` are compared with the displayed objects' point attributes at the first frame, and ``quats``
+``[N, 4]`` (w, x, y, z, in the same world frame) with ``scales`` ``[N, 3]`` (σ) with the splats'
+world covariances R·diag(σ²)·Rᵀ, from the ``rotation`` and ``scale`` attributes that Blender 5.3
+gives splats (relative to the largest expected entry).
 
 ``--frames=A:B`` overrides the sampled range (write it with ``=`` when A is negative).
 ``--render DIR`` also renders the first sampled frame with Cycles (CPU, 96×96, one sample) and
@@ -60,6 +62,7 @@ import numpy as np
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 GLTF_SUFFIXES = (".glb", ".gltf")
+PLY_SUFFIXES = (".ply",)
 DEGENERATE_DET = 1e-12
 """A world matrix whose |det| is below this collapses the object to a point (flipbook: hidden)."""
 
@@ -87,13 +90,28 @@ def captured_output(lines: list[str]) -> Iterator[None]:
 
 
 def import_file(path: Path) -> Any:
-    """Run Blender's importer for ``path`` with its default options; returns the operator result."""
+    """Run Blender's importer for ``path`` with its default options; returns the operator result.
+
+    A folder imports all its ``.ply`` files at once (the PLY importer's multi-file selection)."""
+    if path.is_dir():
+        names = sorted(p.name for p in path.iterdir() if p.suffix.lower() in PLY_SUFFIXES)
+        return bpy.ops.wm.ply_import(directory=str(path), files=[{"name": n} for n in names])
     suffix = path.suffix.lower()
     if suffix in USD_SUFFIXES:
         return bpy.ops.wm.usd_import(filepath=str(path))
     if suffix in GLTF_SUFFIXES:
         return bpy.ops.import_scene.gltf(filepath=str(path))
-    raise SystemExit(f"{path}: not a USD or glTF file (suffix {suffix!r})")
+    if suffix in PLY_SUFFIXES:
+        return bpy.ops.wm.ply_import(filepath=str(path))
+    raise SystemExit(f"{path}: not a USD, glTF or PLY file or a folder of PLYs (suffix {suffix!r})")
+
+
+def importer_name(path: Path) -> str:
+    """``usd``, ``gltf`` or ``ply`` (a folder of PLYs too): which importer ``import_file`` runs."""
+    suffix = "" if path.is_dir() else path.suffix.lower()
+    if suffix in USD_SUFFIXES:
+        return "usd"
+    return "gltf" if suffix in GLTF_SUFFIXES else "ply"
 
 
 def _fcurves(anim: Any) -> list[Any]:
@@ -445,7 +463,7 @@ def check_file(
     objects = list(bpy.data.objects)
     report: dict[str, Any] = {
         "file": str(path),
-        "importer": "usd" if path.suffix.lower() in USD_SUFFIXES else "gltf",
+        "importer": importer_name(path),
         "result": result,
         "error": error,
         "import_seconds": round(seconds, 3),

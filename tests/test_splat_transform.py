@@ -13,6 +13,7 @@ import importlib.util
 import re
 import shutil
 import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,11 @@ def outputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     animus3d_io.save(asset, paths["seq"])
     animus3d_io.save(asset, paths["flipbook"])
     animus3d_io.save(asset, paths["morph"], animation="morph")
+    if importlib.util.find_spec("fourdgs") is not None:
+        paths["4dgs"] = folder / "a.4dgs"
+        with warnings.catch_warnings():  # what a keyframe-delta file cannot hold is said in a warning
+            warnings.simplefilter("ignore")
+            animus3d_io.save(asset, paths["4dgs"])
     if importlib.util.find_spec("pxr") is not None:
         animus3d_io.save(asset, paths["usdc"])
         animus3d_io.save(asset, paths["usda"])
@@ -88,11 +94,11 @@ def test_each_sequence_frame_converts_like_a_single_ply(outputs: dict[str, Path]
         np.testing.assert_array_equal(getattr(theirs, attr), getattr(ours, attr), err_msg=attr)
 
 
-@pytest.mark.parametrize("output", ["seq", "seq/sequence.json", "usdc", "usda", "flipbook", "morph"])
+@pytest.mark.parametrize("output", ["seq", "seq/sequence.json", "usdc", "usda", "flipbook", "morph", "4dgs"])
 def test_the_rest_is_refused_as_unsupported(outputs: dict[str, Path], tmp_path: Path, output: str) -> None:
     key, _, rest = output.partition("/")
     if key not in outputs:
-        pytest.skip("usd-core is not installed")
+        pytest.skip(f"{key}: its library (usd-core or fourdgs) is not installed")
     src = outputs[key] / rest if rest else outputs[key]
     res = _run(src, tmp_path / "out.ply")
     assert res.returncode != 0 and "Unsupported input file type" in res.stderr, (res.returncode, res.stderr)

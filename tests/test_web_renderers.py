@@ -451,3 +451,53 @@ def test_orientation_figure(web: dict) -> None:
     if os.environ.get("ANIMUS3D_UPDATE_DOCS_IMAGES") == "1":
         shutil.copyfile(out, DOCS_IMAGE)
     print(f"\norientation figure: {out}")
+
+
+USD_KINDS = ["usdc", "usdz"]
+
+
+@pytest.fixture(scope="module")
+def web_usd(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Babylon's USD loader given our animated .usdc and .usdz, in a driver run of its own (its
+    requests to Babylon's CDN are aborted and listed, which the main run asserts never happen)."""
+    data = tmp_path_factory.mktemp("web_usd_data")
+    asset = figure_asset()
+    jobs = []
+    for kind in USD_KINDS:
+        animus3d_io.save(asset, data / f"figure.{kind}")
+        jobs.append(
+            {
+                "id": f"babylon-{kind}",
+                "renderer": "babylon",
+                "file": f"figure.{kind}",
+                "kind": kind,
+                "times": [0.0, T_MID],
+            }
+        )
+    spec = tmp_path_factory.mktemp("web_usd_jobs") / "jobs.json"
+    spec.write_text(json.dumps({"data_dir": str(data), "size": SIZE, "jobs": jobs}))
+    out = tmp_path_factory.mktemp("web_usd_shots")
+    res = subprocess.run(
+        ["node", str(DRIVER), str(spec), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        env={**os.environ, "CHROMIUM": CHROMIUM},
+    )
+    assert res.returncode == 0, f"render_splats.mjs failed:\n{res.stdout}\n{res.stderr}"
+    report = json.loads((out / "report.json").read_text())
+    print(f"\nweb renderer screenshots (USD): {out}")
+    return {"report": report, "out": out, "jobs": {j["id"]: j for j in report["jobs"]}}
+
+
+@pytest.mark.parametrize("kind", USD_KINDS)
+def test_babylon_usd_loader_needs_its_cdn(web_usd: dict, kind: str) -> None:
+    """@babylonjs/loaders 9.x registers a USD loader, but its importer (worker, glue JS, WASM) is
+    not in the package: it is fetched from cdn.babylonjs.com, so offline our file does not load."""
+    job = web_usd["jobs"][f"babylon-{kind}"]
+    worker = "https://cdn.babylonjs.com/babylonUsdImporter/5/babylon-usd-importer.worker.js"
+    assert job["error"] is not None, f"Babylon now loads our .{kind} offline: update docs/compatibility.md"
+    assert f"Could not load the USD worker from '{worker}'" in job["error"], job["error"]
+    assert job["shots"][1:] == [], job["shots"]
+    assert worker in web_usd["report"]["externalRequests"], web_usd["report"]["externalRequests"]

@@ -18,8 +18,8 @@ ADAPTER_ITERS = 15
 
 
 DEMO_THREADS = 1
-"""torch CPU threads of the demo: one thread ran the demo faster than two on a 2-core machine
-(``bench/demo.py``; the renders are 16² tiles, too small to split)."""
+"""torch CPU threads of the demo. In ``bench/demo.py`` one thread took 188 s and two 199 s on a
+2-core machine, using 1.5× the CPU: the renders are 16² tiles, too small to split."""
 
 
 def demo_config(

@@ -1,4 +1,4 @@
-"""``animus3d demo [-o DIR]``: animate the bundled figure on the CPU in about a minute.
+"""``animus3d demo [-o DIR]``: animate the bundled figure on the CPU in about three minutes (2 cores).
 
 The prior is the reference prior: an exact Gaussian denoiser for testing, NOT a video model. It
 knows a ground-truth motion (a sway: the figure turns about its vertical axis, more the higher a
@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--iters",
         type=int,
         default=DEMO_ITERS,
-        help=f"MSD iterations (default {DEMO_ITERS}, about a minute on a free 2-core CPU)",
+        help=f"MSD iterations (default {DEMO_ITERS}: about three minutes on a 2-core CPU)",
     )
     parser.add_argument("--motion", default="sway", help="ground-truth motion: sway, translate or hop")
     parser.add_argument(

@@ -57,17 +57,16 @@ class StageClock:
         per_step = (self.clock() - self.start) / done
         self.estimate = per_step * self.steps
         if self.estimate > self.threshold:
-            self.notice(self.message(per_step))
+            self.notice(self.message(per_step, self.estimate))
 
-    def message(self, per_step: float) -> str:
-        """The estimate and the ways to shorten the stage."""
-        assert self.estimate is not None
+    def message(self, per_step: float, estimate: float) -> str:
+        """The estimate (seconds) and the ways to shorten the stage."""
         hints = []
         if self.device == "cpu":
             hints.append("--device cuda")
         hints += [f"fewer steps ({self.steps_flag})", "a smaller --resolution (or fewer --frames)"]
         return (
-            f"animus3d: {self.stage} will take about {human_duration(self.estimate)} "
+            f"animus3d: {self.stage} will take about {human_duration(estimate)} "
             f"({self.steps:,} steps at {per_step:.2f} s per step on {self.device}); "
             f"to shorten it: {', '.join(hints)}"
         )

@@ -105,23 +105,11 @@ class NormalizeTransform:
 
     def inverse_motion(self, motion: BakedMotion) -> BakedMotion:
         """Baked frames of the normalised object → frames of the original (offsets and σ rescaled)."""
-        return BakedMotion(
-            times=motion.times,
-            offsets=self.inverse_offsets(motion.offsets.astype(np.float64)),
-            quats=motion.quats,
-            scales=None if motion.scales is None else self.inverse_scales(motion.scales.astype(np.float64)),
-            opacities=motion.opacities,
-        )
+        return _rescaled(motion, 1.0 / self.scale)
 
     def apply_motion(self, motion: BakedMotion) -> BakedMotion:
         """Baked frames of the original object → frames of the normalised one."""
-        return BakedMotion(
-            times=motion.times,
-            offsets=self.apply_offsets(motion.offsets.astype(np.float64)),
-            quats=motion.quats,
-            scales=None if motion.scales is None else self.apply_scales(motion.scales.astype(np.float64)),
-            opacities=motion.opacities,
-        )
+        return _rescaled(motion, self.scale)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable dict."""
@@ -178,3 +166,14 @@ def normalize_to_unit_box(splats: Splats, frame: CoordinateFrame | str = "RDF") 
         centre=tuple(float(v) for v in centre), scale=scale, up=up, front=front, bounding_radius=max(radius, 0.5)
     )
     return transform.apply(splats), transform
+
+
+def _rescaled(motion: BakedMotion, factor: float) -> BakedMotion:
+    """``motion`` with its offsets and σ multiplied by ``factor`` (float64); times, rotations and α kept."""
+    return BakedMotion(
+        times=motion.times,
+        offsets=motion.offsets.astype(np.float64) * factor,
+        quats=motion.quats,
+        scales=None if motion.scales is None else motion.scales.astype(np.float64) * factor,
+        opacities=motion.opacities,
+    )

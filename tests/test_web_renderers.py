@@ -156,6 +156,20 @@ FILES = {  # output → (file under the data folder, loader kind, times)
 }
 
 
+def _run_driver(spec: Path, out: Path, timeout: int) -> dict:
+    """Run ``tools/web/render_splats.mjs`` on a jobs file; its ``report.json``, parsed."""
+    res = subprocess.run(
+        ["node", str(DRIVER), str(spec), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        env={**os.environ, "CHROMIUM": CHROMIUM},
+    )
+    assert res.returncode == 0, f"render_splats.mjs failed:\n{res.stdout}\n{res.stderr}"
+    return json.loads((out / "report.json").read_text())
+
+
 @pytest.fixture(scope="module")
 def web(tmp_path_factory: pytest.TempPathFactory) -> dict:
     data = tmp_path_factory.mktemp("web_data")
@@ -195,16 +209,7 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> dict:
         if os.environ.get("ANIMUS3D_WEB_SHOTS")
         else tmp_path_factory.mktemp("web_shots")
     )
-    res = subprocess.run(
-        ["node", str(DRIVER), str(spec), str(out)],
-        capture_output=True,
-        text=True,
-        timeout=400,
-        check=False,
-        env={**os.environ, "CHROMIUM": CHROMIUM},
-    )
-    assert res.returncode == 0, f"render_splats.mjs failed:\n{res.stdout}\n{res.stderr}"
-    report = json.loads((out / "report.json").read_text())
+    report = _run_driver(spec, out, timeout=400)
     print(f"\nweb renderer screenshots: {out}")
     summary: dict = {"renderers": report["renderers"], "browser": report["browser"], "jobs": {}}
     web = {
@@ -477,16 +482,7 @@ def web_usd(tmp_path_factory: pytest.TempPathFactory) -> dict:
     spec = tmp_path_factory.mktemp("web_usd_jobs") / "jobs.json"
     spec.write_text(json.dumps({"data_dir": str(data), "size": SIZE, "jobs": jobs}))
     out = tmp_path_factory.mktemp("web_usd_shots")
-    res = subprocess.run(
-        ["node", str(DRIVER), str(spec), str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        env={**os.environ, "CHROMIUM": CHROMIUM},
-    )
-    assert res.returncode == 0, f"render_splats.mjs failed:\n{res.stdout}\n{res.stderr}"
-    report = json.loads((out / "report.json").read_text())
+    report = _run_driver(spec, out, timeout=300)
     print(f"\nweb renderer screenshots (USD): {out}")
     return {"report": report, "out": out, "jobs": {j["id"]: j for j in report["jobs"]}}
 

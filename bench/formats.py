@@ -25,13 +25,18 @@ Like with like:
   ``load`` also hashes the file (SHA-256, for ``metadata.provenance``): ``load`` with the hash
   skipped (``animus3d_io.provenance.file_sha256`` stubbed for that case only) is shown beside it.
   The floors are the durable raw write of the file's bytes (``durable_write``) and ``np.fromfile``.
+  gsply writes a compressed PLY in the splats' own order; ``save`` sorts them along the Morton curve
+  first (as splat-transform does), so ``save(..., order="keep")`` is shown too: that is the like for like.
 - **As whole processes** against splat-transform's CLI, a node process: write is PLY → format
   (``python -m animus3d_io --quiet convert in.ply out.X`` against ``node cli.mjs -q -w [-g cpu]
   in.ply out.X``), read is format → nothing (``python -c "animus3d_io.load(path)"`` against ``node
-  cli.mjs -q path null``). ``python -c "import animus3d_io"`` and ``node -e 0`` are the start-up
-  costs of each side (shown, not subtracted). splat-transform's SOG writer on the CPU (``-g cpu``,
-  no GPU here) runs its k-means for many minutes at 200k splats, so the SOG write processes run on
-  the first ``--st-sog-splats`` splats (default 5,000: splat-transform takes about 50 s for them here), both sides.
+  cli.mjs -q path -N null``: splat-transform's readers are lazy, so ``null`` alone reads only the
+  header; ``-N``, its NaN/Inf filter, reads every value, as ``load`` checks every value).
+  ``python -c "import animus3d_io"`` and ``node -e 0`` are the start-up costs of each side (shown,
+  not subtracted). The children import this checkout's ``animus3d_io`` (``PYTHONPATH``).
+  splat-transform's SOG writer on the CPU (``-g cpu``, no GPU here) runs its k-means for more than
+  15 minutes at 200k splats, so the SOG write processes run on the first ``--st-sog-splats`` splats
+  (default 5,000: splat-transform takes about 50 s for them here), both sides.
 
 gsply 0.4.6 reads and writes PLY, PlayCanvas compressed PLY and SPZ here; it reads SOG only with
 ``imagecodecs`` (not installed, so not compared). splat-transform 3.10 reads and writes PLY,
@@ -44,7 +49,8 @@ Flags: ``--splats`` N (default 1,000,000), ``--repeats`` timed rounds per group 
 ``--warmup`` untimed rounds (default 1), ``--formats`` (comma-separated names, default all),
 ``--data`` ``structured`` (default: capture-like, splats on surfaces with small SH, whose sizes are
 representative) or ``random`` (as ``bench/ply.py``), ``--st-sog-splats``, ``--no-processes`` (skip
-the whole-process groups), ``--out`` a JSON file of every time and size.
+the whole-process groups), ``--spz-levels 6,9,12`` (SPZ writes at these zstd levels, interleaved,
+times and sizes against the last), ``--out`` a JSON file of every time and size.
 """
 
 from __future__ import annotations
@@ -69,12 +75,15 @@ import numpy as np
 from _timing import Process, Times, durable_write, footer, header, interleaved, load_average, median, python, ratios
 from _timing import report as print_group
 
-import animus3d_io
-from animus3d_io import Metadata, SplatAsset, Splats
-from animus3d_io import provenance as provenance_module
-from animus3d_io.progress import set_enabled
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's animus3d_io, wherever `pip install -e` points
+CHILD_ENV = {"PYTHONPATH": str(ROOT)}  # and the same in the child processes
+
+import animus3d_io  # noqa: E402
+from animus3d_io import Metadata, SplatAsset, Splats  # noqa: E402
+from animus3d_io import provenance as provenance_module  # noqa: E402
+from animus3d_io.progress import set_enabled  # noqa: E402
+
 CLI = ROOT / "tools" / "node" / "node_modules" / "@playcanvas" / "splat-transform" / "bin" / "cli.mjs"
 
 
@@ -328,11 +337,15 @@ def bench_format(case: FormatCase, asset: SplatAsset, tmp: Path, args: Any, tool
         "ours": lambda: animus3d_io.save(asset, out),
     }
     labels = {"floor": "raw write of as many bytes + fsync (floor)", "ours": "animus3d_io.save (durable)"}
+    keep = tmp / f"written_keep{case.suffix}"
+    if case.name == "ply-compressed":  # gsply writes the splats in their own order; ours sorts them by default
+        writes["ours_keep"] = lambda: animus3d_io.save(asset, keep, order="keep")
+        labels["ours_keep"] = "  save, order=keep (no Morton sort, as gsply)"
     if g_write is not None:
         writes["gsply"] = lambda: g_write(g_out)
         writes["gsply_durable"] = lambda: durable(g_write, g_dur)
         labels.update({"gsply": "gsply (not durable)", "gsply_durable": "gsply + fsync, rename (durable)"})
-    files = {"floor": floor_path, "ours": out, "gsply": g_out, "gsply_durable": g_dur}
+    files = {"floor": floor_path, "ours": out, "ours_keep": keep, "gsply": g_out, "gsply_durable": g_dur}
     baseline = "gsply_durable" if g_write is not None else "floor"
     w = run_group("write, in this process", writes, labels, baseline, args, prepare=lambda k: remove(files[k]))
     result["write"] = summary(w, baseline)
@@ -358,9 +371,25 @@ def bench_format(case: FormatCase, asset: SplatAsset, tmp: Path, args: Any, tool
         result["agreement"] = agreement(animus3d_io.load(ours).splats, gsply.apply_pre_activations(g_read(ours)))
         print(f"  ours vs gsply on the same file: {result['agreement']}")
 
+    if case.name == "spz" and args.spz_levels:
+        result["zstd_levels"] = spz_levels(asset, tmp, args)
     if tools.get("st") and not args.no_processes:
         result.update(st_groups(case, asset, ours, tmp, args, tools))
     return result
+
+
+def spz_levels(asset: SplatAsset, tmp: Path, args: Any) -> dict[str, Any]:
+    """``save`` to SPZ at each zstd level of ``--spz-levels``, interleaved: time and size against the last one."""
+    levels = [int(v) for v in args.spz_levels.split(",")]
+    paths = {f"L{v}": tmp / f"level{v}.spz" for v in levels}
+    cases = {f"L{v}": (lambda v=v: animus3d_io.save(asset, paths[f"L{v}"], compression_level=v)) for v in levels}
+    labels = {f"L{v}": f"save, compression_level={v}" for v in levels}
+    base = f"L{levels[-1]}"
+    t = run_group("SPZ write by zstd level", cases, labels, base, args, prepare=lambda k: remove(paths[k]))
+    sizes = {k: size_of(p) for k, p in paths.items()}
+    for k, size in sizes.items():
+        print(f"  {labels[k]}: {size / 1e6:.3f} MB, {size / sizes[base]:.4f}× the size at {base}")
+    return {"times": summary(t, base), "size_bytes": sizes}
 
 
 def agreement(ours: Splats, data: Any) -> dict[str, float]:
@@ -389,7 +418,7 @@ def st_groups(case: FormatCase, asset: SplatAsset, ours: Path, tmp: Path, args: 
         o_out, s_out = tmp / f"cli{case.suffix}", tmp / f"st{case.suffix}"
         gpu = ["-g", "cpu"] if case.st_gpu_flag else []
         procs = {
-            "ours": Process(python("-m", "animus3d_io", "--quiet", "convert", str(source), str(o_out))),
+            "ours": Process(python("-m", "animus3d_io", "--quiet", "convert", str(source), str(o_out)), CHILD_ENV),
             "st": Process([*st, "-w", *gpu, str(source), str(s_out)]),
         }
         labels = {"ours": "python -m animus3d_io convert", "st": f"splat-transform {tools['st']} CLI"}
@@ -403,17 +432,17 @@ def st_groups(case: FormatCase, asset: SplatAsset, ours: Path, tmp: Path, args: 
         print(f"  sizes: ours {size_of(o_out) / 1e6:.1f} MB, splat-transform {size_of(s_out) / 1e6:.1f} MB")
     if case.st_read:
         procs = {
-            "ours": Process(python("-c", LOAD_SNIPPET, str(ours))),
-            "st": Process([*st, str(ours), "null"]),
+            "ours": Process(python("-c", LOAD_SNIPPET, str(ours)), CHILD_ENV),
+            "st": Process([*st, str(ours), "-N", "null"]),  # -N: every value read (null alone reads the header)
         }
-        labels = {"ours": "python -c 'animus3d_io.load(path)'", "st": f"splat-transform {tools['st']} CLI → null"}
+        labels = {"ours": "python -c 'animus3d_io.load(path)'", "st": f"splat-transform {tools['st']} CLI -N → null"}
         t = run_group(f"{case.name} → nothing (read), whole processes, our file", procs, labels, "st", args)
         out["process_read"] = summary(t, "st")
     return out
 
 
 def startup(args: Any) -> dict[str, Any]:
-    procs = {"python": Process(python("-c", "import animus3d_io")), "node": Process(["node", "-e", "0"])}
+    procs = {"python": Process(python("-c", "import animus3d_io"), CHILD_ENV), "node": Process(["node", "-e", "0"])}
     t = run_group(
         "start-up alone", procs, {"python": "python -c 'import animus3d_io'", "node": "node -e 0"}, "node", args
     )
@@ -421,7 +450,7 @@ def startup(args: Any) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------------------------ table
-def table(results: list[dict[str, Any]]) -> None:
+def table(results: list[dict[str, Any]]) -> None:  # noqa: C901
     print("\nsummary: median seconds; ratio = ours / theirs (< 1: ours faster), like with like as described above")
     cols = "format           size MB   write s  read s | vs gsply: write  read | vs splat-transform: write  read"
     print(cols)
@@ -436,6 +465,13 @@ def table(results: list[dict[str, Any]]) -> None:
             f"{res['format']:16s} {res['size_bytes']['ours'] / 1e6:8.1f} {w:8.3f} {r:7.3f} |          {f(gw)} "
             f"{f(gr)} |                    {f(sw)} {f(sr)}"
         )
+    for res in results:
+        keep = res["write"].get("ours_keep")
+        if keep and keep.get("baseline") == "gsply_durable":
+            print(
+                f"{res['format']}: save(order='keep'), no Morton sort as gsply writes: {keep['median_s']:.3f} s, "
+                f"{keep['ratio']:.2f}× gsply durable"
+            )
 
 
 def main() -> None:
@@ -449,6 +485,7 @@ def main() -> None:
         "--st-sog-splats", type=int, default=5_000, help="splats of the SOG write processes (default 5,000)"
     )
     parser.add_argument("--no-processes", action="store_true", help="skip the whole-process groups")
+    parser.add_argument("--spz-levels", default="", help="e.g. 6,9,12: also time SPZ writes at these zstd levels")
     parser.add_argument("--out", type=Path, help="write every time and size to this JSON file")
     args = parser.parse_args()
     names = args.formats.split(",")

@@ -13,9 +13,10 @@ with height, one period over the clip). Cases:
   head does this), so every frame also carries rotations.
 
 For each case it writes, with the default options of each writer unless named: our plain GLB
-(flipbook, float attributes), our compact GLB, the ``.4dgs`` (fourdgs 0.6, profile ``fine``) and
-the PLY sequence (a folder of per-frame PLYs), and prints their sizes, the ratio compact/.4dgs,
-the compact file's largest error per attribute against the asset (read back with
+(flipbook, float attributes), our compact GLB, the ``.4dgs`` (fourdgs 0.6: our writer's profile
+``fine``, and ``default``, fourdgs's own CLI default, with coarser grids: 0.05 σ positions, 2e-3
+quaternion components) and the PLY sequence (a folder of per-frame PLYs), and prints their sizes,
+the ratios compact/.4dgs, the compact file's largest error per attribute against the asset (read back with
 ``load(..., to_frame="source")``) next to the bound docs/formats/gltf.md states, and the seconds
 each write and the compact read took (one run each, for scale; not a speed claim).
 
@@ -139,6 +140,7 @@ def run_case(case: str, n: int, frames: int, work: Path) -> None:
         "compact GLB": work / f"{case}_compact.glb",
         COARSE: work / f"{case}_compact14.glb",
         ".4dgs": work / f"{case}.4dgs",
+        ".4dgs, profile=default": work / f"{case}_default.4dgs",
         "PLY sequence": work / f"{case}_frames",
     }
     seconds = {}
@@ -151,9 +153,12 @@ def run_case(case: str, n: int, frames: int, work: Path) -> None:
         with warnings.catch_warnings(record=True) as lost:
             warnings.simplefilter("always")
             seconds[".4dgs"] = timed(lambda: animus3d_io.save(asset, files[".4dgs"]))
+            default = files[".4dgs, profile=default"]
+            seconds[".4dgs, profile=default"] = timed(lambda: animus3d_io.save(asset, default, profile="default"))
         notes = sorted({" ".join(str(w.message).split())[:240] for w in lost})
     except ImportError:
         files.pop(".4dgs")
+        files.pop(".4dgs, profile=default")
         notes = ["fourdgs is not installed: no .4dgs column"]
     seconds["PLY sequence"] = timed(lambda: animus3d_io.save(asset, files["PLY sequence"]))
     sizes = {k: size_of(p) for k, p in files.items()}
@@ -164,6 +169,9 @@ def run_case(case: str, n: int, frames: int, work: Path) -> None:
     if ".4dgs" in sizes:
         print(f"  ratio compact GLB / .4dgs: {sizes['compact GLB'] / sizes['.4dgs']:.3f}")
         print(f"  ratio compact GLB (position_bits=14) / .4dgs: {sizes[COARSE] / sizes['.4dgs']:.3f}")
+        default = sizes[".4dgs, profile=default"]
+        print(f"  ratio compact GLB / .4dgs profile=default: {sizes['compact GLB'] / default:.3f}")
+        print(f"  ratio compact GLB (position_bits=14) / .4dgs profile=default: {sizes[COARSE] / default:.3f}")
     print(f"  ratio compact GLB / plain GLB: {sizes['compact GLB'] / sizes['plain GLB']:.3f}")
     for note in notes:
         print(f"  .4dgs writer said: {note}")

@@ -6,7 +6,13 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
+# Under pytest-xdist (pyproject's addopts) the workers share the cores: one OpenMP/BLAS thread each,
+# set before torch or numpy's BLAS start their pools and inherited by the commands tests run.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _threads in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_threads, "1")
+
+import numpy as np  # noqa: E402
 import pytest
 from hypothesis import settings
 
@@ -16,6 +22,7 @@ from tests.strategies import random_asset
 os.environ["HF_HUB_OFFLINE"] = "1"
 os.environ.setdefault("TRANSFORMERS_VERBOSITY", "error")
 os.environ.setdefault("DIFFUSERS_VERBOSITY", "error")
+
 
 # CI explores the same examples every run (a failure there is reproducible); locally they vary.
 settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True)

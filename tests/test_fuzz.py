@@ -23,8 +23,8 @@ from tests.fuzz.sample import Sample
 from tests.fuzz.seeds import all_kinds, write_seeds
 from tests.fuzz.worker import Worker
 
-INPUTS_PER_KIND = 600
-"""Inputs of each kind in the fixed-seed pass (11 kinds here: 6,600 inputs)."""
+INPUTS_PER_KIND = 200
+"""Inputs of each kind in the fixed-seed pass (11 kinds here: 2,200 inputs; ``bench/fuzz.py`` runs long campaigns)."""
 
 
 # ------------------------------------------------------------------------ targets for the classifier

@@ -14,11 +14,16 @@ from ._trainer_scenes import post_and_arm, tiny_config  # noqa: E402
 
 RECOVERY_BOUND = 0.25
 """Stated bound: after 100 steps the mean distance of the moved splats to their ground-truth
-positions is below 25 % of the ground-truth displacement (measured: ≈ 0.11 – 0.15)."""
+positions is below 25 % of the ground-truth displacement (measured: ≈ 0.09 – 0.15)."""
+
+
+ADAPTER_ITERS = 10
+"""Stage-1 steps of these runs (``tiny_config``'s 40 cost 12 s a run and change nothing asserted here)."""
 
 
 def _run(tmp_path, iters, name):
-    trainer = Trainer(tiny_config(iters=iters, motion="translate"), post_and_arm(300), tmp_path / name, quiet=True)
+    config = tiny_config(iters=iters, motion="translate", adapter_iters=ADAPTER_ITERS)
+    trainer = Trainer(config, post_and_arm(300), tmp_path / name, quiet=True)
     return trainer.run()
 
 

@@ -12,7 +12,9 @@ the codebooks are found is the writer's choice (the format stores only the resul
   empty clusters re-seeded with the points farthest from their centroid. For large N·k it runs in
   two levels (√k coarse clusters, then each split in proportion to its size), which keeps the
   cost near N·√k·D per iteration instead of N·k·D; the labels then index the concatenated
-  sub-palettes.
+  sub-palettes. The fine level iterates every coarse group at once (batched matrix products over
+  groups of similar size), so it costs a few numpy calls per iteration, not a Python loop over groups.
+  Distances come from one matrix product of ``[x, 1]`` rows against ``[−2c, |c|²]`` rows.
 """
 
 from __future__ import annotations
@@ -120,43 +122,90 @@ def kmeans(
     return _two_level(p, k, iterations, seed, desc)
 
 
+def _augmented(points: np.ndarray) -> np.ndarray:
+    """``[x, 1]`` rows ``[N, D + 1]`` float32: one matrix product then gives ``|c|² − 2x·c`` (:func:`_assign`)."""
+    out = np.empty((points.shape[0], points.shape[1] + 1), np.float32)
+    out[:, :-1] = points
+    out[:, -1] = 1.0
+    return out
+
+
+def _centroid_rows(centroids: np.ndarray) -> np.ndarray:
+    """``[−2c, |c|²]`` rows ``[k, D + 1]`` float32 of the centroids: ``[x, 1] · [−2c, |c|²] = |x − c|² − |x|²``."""
+    out = np.empty((centroids.shape[0], centroids.shape[1] + 1), np.float32)
+    np.multiply(centroids, -2.0, out=out[:, :-1])
+    out[:, -1] = np.einsum("ij,ij->i", centroids, centroids)
+    return out
+
+
 def _assign(points: np.ndarray, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(labels [N] int64, squared distance [N] float32)`` of each point's nearest centroid."""
+    """``(labels [N] int64, squared distance [N] float32)`` of each point's nearest centroid.
+
+    One matrix product per block of rows (:data:`ROW_BUDGET` distances), on rows ``[x, 1]`` against
+    ``[−2c, |c|²]``: it gives ``|x − c|² − |x|²`` directly, with no pass over the distance matrix but the
+    ``argmin``; ``|x|²`` is added back for the nearest only.
+    """
     n, k = points.shape[0], centroids.shape[0]
     labels = np.empty(n, np.int64)
     dist = np.empty(n, np.float32)
-    c_sq = np.einsum("ij,ij->i", centroids, centroids)
+    rows_c = _centroid_rows(centroids).T.copy()  # [D + 1, k]
     rows = max(1, ROW_BUDGET // max(k, 1))
     for start in range(0, n, rows):
         block = points[start : start + rows]
-        d = c_sq[None, :] - 2.0 * (block @ centroids.T)
+        d = _augmented(block) @ rows_c
         best = np.argmin(d, axis=1)
         labels[start : start + rows] = best
         p_sq = np.einsum("ij,ij->i", block, block)
-        dist[start : start + rows] = np.maximum(d[np.arange(block.shape[0]), best] + p_sq, 0.0)
+        dist[start : start + rows] = np.maximum(np.take_along_axis(d, best[:, None], axis=1)[:, 0] + p_sq, 0.0)
     return labels, dist
 
 
-def _lloyd(points: np.ndarray, k: int, steps: Iterable[int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    n, d = points.shape
-    centroids = points[np.sort(rng.choice(n, size=k, replace=False))].copy()
-    for _ in steps:
-        labels, dist = _assign(points, centroids)
-        counts = np.bincount(labels, minlength=k)
-        sums = np.empty((k, d), np.float64)
-        for j in range(d):
-            sums[:, j] = np.bincount(labels, weights=points[:, j], minlength=k)
-        filled = counts > 0
-        centroids[filled] = (sums[filled] / counts[filled, None]).astype(np.float32)
-        empty = np.flatnonzero(~filled)
+def _update(
+    points: np.ndarray,
+    columns: np.ndarray,
+    labels: np.ndarray,
+    dist: np.ndarray,
+    centroids: np.ndarray,
+    groups: list[tuple[int, int, int, int]],
+) -> None:
+    """One Lloyd update of ``centroids`` [K, D] in place: each the mean of its points.
+
+    ``columns`` is ``points.T``, contiguous (``bincount`` reads each coordinate three times as fast so).
+    ``groups``: ``(first point, end, first centroid, end)`` of independent clusterings (one for a flat run);
+    an empty cluster is re-seeded with the point of its group farthest from its centroid (then the next).
+    """
+    k, d = centroids.shape
+    counts = np.bincount(labels, minlength=k)
+    sums = np.empty((k, d), np.float64)
+    for j in range(d):
+        sums[:, j] = np.bincount(labels, weights=columns[j], minlength=k)
+    filled = counts > 0
+    centroids[filled] = (sums[filled] / counts[filled, None]).astype(np.float32)
+    if filled.all():
+        return
+    for p0, p1, c0, c1 in groups:
+        empty = np.flatnonzero(~filled[c0:c1]) + c0
         if empty.size:  # the points farthest from their centroid start the empty clusters
-            far = np.argsort(-dist, kind="stable")[: empty.size]
+            far = np.argsort(-dist[p0:p1], kind="stable")[: empty.size] + p0
             centroids[empty[: far.size]] = points[far]
-    labels, _ = _assign(points, centroids)
+
+
+def _drop_unused(centroids: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     used = np.unique(labels)  # drop centroids no point chose
-    remap = np.full(k, -1, np.int64)
+    remap = np.full(centroids.shape[0], -1, np.int64)
     remap[used] = np.arange(used.size)
     return centroids[used], remap[labels]
+
+
+def _lloyd(points: np.ndarray, k: int, steps: Iterable[int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    n = points.shape[0]
+    centroids = points[np.sort(rng.choice(n, size=k, replace=False))].copy()
+    columns = np.ascontiguousarray(points.T)
+    for _ in steps:
+        labels, dist = _assign(points, centroids)
+        _update(points, columns, labels, dist, centroids, [(0, n, 0, k)])
+    labels, _ = _assign(points, centroids)
+    return _drop_unused(centroids, labels)
 
 
 def _split(sizes: np.ndarray, k: int) -> np.ndarray:
@@ -170,25 +219,106 @@ def _split(sizes: np.ndarray, k: int) -> np.ndarray:
     return np.minimum(out, sizes)
 
 
+BATCH_DISTANCES = 1 << 24
+"""Distances computed at once by the batched fine level of :func:`_two_level` (groups × rows × centroids)."""
+
+
 def _two_level(points: np.ndarray, k: int, iterations: int, seed: int, desc: str) -> tuple[np.ndarray, np.ndarray]:
+    """Coarse clusters of the points, then each split by k-means of its own, all groups at once.
+
+    The fine level runs Lloyd's iterations on every coarse group together: the groups, sorted by size, are
+    stacked in batches padded to their largest member, and one batched matrix product per batch gives every
+    point's distances to its own group's centroids (padding centroids sit at a huge distance). Each group is
+    seeded as a run of its own would be (its own generator, ``[seed, g]``), keeps its own empty-cluster rule,
+    and its unused centroids are dropped; the labels index the concatenated sub-palettes, group by group. A
+    group with no more points than its budget keeps every point as its own centroid (exact).
+    """
     coarse_k = int(math.isqrt(k - 1)) + 1
     rng = np.random.default_rng(seed)
     _, coarse = _lloyd(points, coarse_k, progress(range(iterations), desc=f"{desc} (coarse)"), rng)
-    groups = np.argsort(coarse, kind="stable")
+    members = np.argsort(coarse, kind="stable")
     sizes = np.bincount(coarse)
     starts = np.concatenate([[0], np.cumsum(sizes)])
     budget = _split(sizes, k)
-    labels = np.empty(points.shape[0], np.int64)
-    parts: list[np.ndarray] = []
-    offset = 0
-    for g in progress(range(sizes.size), desc=desc, total=sizes.size):
-        members = groups[starts[g] : starts[g + 1]]
-        sub = points[members]
-        if sub.shape[0] <= budget[g]:
-            cents, sub_labels = sub.copy(), np.arange(sub.shape[0], dtype=np.int64)
-        else:
-            cents, sub_labels = _lloyd(sub, int(budget[g]), range(iterations), np.random.default_rng([seed, g]))
-        labels[members] = sub_labels + offset
-        parts.append(cents)
-        offset += cents.shape[0]
-    return np.concatenate(parts, axis=0), labels
+    grouped = points[members]  # the points group by group
+    offsets = np.concatenate([[0], np.cumsum(budget)])
+    centroids = np.zeros((int(offsets[-1]), points.shape[1]), np.float32)
+    base = np.empty(grouped.shape[0], np.int64)  # the labels of the groups that need no clustering
+    spans = []  # (first point, end, first centroid, end) of every group that is clustered
+    for g in range(sizes.size):
+        p0, p1, c0, c1 = int(starts[g]), int(starts[g + 1]), int(offsets[g]), int(offsets[g + 1])
+        if p1 - p0 <= c1 - c0:  # no more points than its budget: each point its own centroid (exact)
+            centroids[c0 : c0 + p1 - p0] = grouped[p0:p1]
+            base[p0:p1] = np.arange(c0, c0 + p1 - p0)
+            continue
+        pick = np.sort(np.random.default_rng([seed, g]).choice(p1 - p0, size=c1 - c0, replace=False))
+        centroids[c0:c1] = grouped[p0 + pick]
+        spans.append((p0, p1, c0, c1))
+    batches = _batches(grouped, spans)
+    squares = np.einsum("ij,ij->i", grouped, grouped)
+    columns = np.ascontiguousarray(grouped.T)
+    for _ in progress(range(iterations), desc=desc, total=iterations):
+        labels, dist = _assign_batched(batches, centroids, spans, squares, base)
+        _update(grouped, columns, labels, dist, centroids, spans)
+    labels, _ = _assign_batched(batches, centroids, spans, squares, base)
+    out = np.empty_like(labels)
+    out[members] = labels
+    return _drop_unused(centroids, out)
+
+
+def _batches(grouped: np.ndarray, spans: list[tuple[int, int, int, int]]) -> list[tuple[list[int], np.ndarray]]:
+    """The clustered groups in batches of similar sizes: ``(indices into spans, rows [B, rows, D + 1])`` each.
+
+    Rows are ``[x, 1]`` (:func:`_augmented`); a padding row is all zeros and is ignored when labels are gathered.
+    """
+    order = sorted(range(len(spans)), key=lambda g: (spans[g][1] - spans[g][0], g), reverse=True)
+    out = []
+    at = 0
+    while at < len(order):
+        rows = spans[order[at]][1] - spans[order[at]][0]  # the largest of this batch
+        width = max(spans[g][3] - spans[g][2] for g in order[at:])
+        count = max(1, BATCH_DISTANCES // max(1, rows * width))
+        chosen = order[at : at + count]
+        stacked = np.zeros((len(chosen), rows, grouped.shape[1] + 1), np.float32)
+        for b, g in enumerate(chosen):
+            p0, p1 = spans[g][:2]
+            stacked[b, : p1 - p0] = _augmented(grouped[p0:p1])
+        out.append((chosen, stacked))
+        at += count
+    return out
+
+
+HUGE = float(np.finfo(np.float32).max) / 4
+"""The ``|c|²`` term of a padding centroid: never the nearest, and no overflow when a real row's term is added."""
+
+
+def _assign_batched(
+    batches: list[tuple[list[int], np.ndarray]],
+    centroids: np.ndarray,
+    spans: list[tuple[int, int, int, int]],
+    squares: np.ndarray,
+    base: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(labels [N], squared distance [N])``: each point's nearest centroid among its own group's.
+
+    Labels are global centroid indices; ``squares`` holds ``|x|²`` of the grouped points, ``base`` the labels
+    of the points outside ``spans`` (their distance is 0).
+    """
+    labels = base.copy()
+    dist = np.zeros(squares.shape[0], np.float32)
+    rows_c = _centroid_rows(centroids)  # [K, D + 1]
+    for chosen, stacked in batches:
+        width = max(spans[g][3] - spans[g][2] for g in chosen)
+        cents = np.zeros((len(chosen), stacked.shape[2], width), np.float32)  # [B, D + 1, width]
+        cents[:, -1, :] = HUGE  # padding centroids
+        for b, g in enumerate(chosen):
+            c0, c1 = spans[g][2:]
+            cents[b, :, : c1 - c0] = rows_c[c0:c1].T
+        d = np.matmul(stacked, cents)  # [B, rows, width]: |x − c|² − |x|²
+        best = np.argmin(d, axis=2)
+        near = np.take_along_axis(d, best[..., None], axis=2)[..., 0]
+        for b, g in enumerate(chosen):
+            p0, p1, c0, _ = spans[g]
+            labels[p0:p1] = best[b, : p1 - p0] + c0
+            dist[p0:p1] = np.maximum(near[b, : p1 - p0] + squares[p0:p1], 0.0)
+    return labels, dist

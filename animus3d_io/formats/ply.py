@@ -32,9 +32,9 @@ from ..atomic import Stage
 from ..errors import FormatError, Problem
 from ..frame import CoordinateFrame, as_frame
 from ..json_text import loads as json_loads
-from ..provenance import source_record
 from ..splats import Splats
 from ..transforms import convert_frame
+from .hashing import source_record_later
 from .ply_header import (
     ELEMENT,
     ENCODINGS,
@@ -129,12 +129,13 @@ def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None)
     """
     path = Path(path)
     opts = PlyReadOptions.parse({"assume_frame": assume_frame}, path=path)
+    record = source_record_later(path)  # the file's SHA-256, hashed in a thread while the rows are decoded
     splats, header = read_splats(path)
     tags = header.tags()
-    return SplatAsset(splats, None, _metadata(path, header, tags, opts.assume_frame))
+    return SplatAsset(splats, None, _metadata(path, header, tags, opts.assume_frame, record.result()))
 
 
-def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -> Metadata:
+def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any, record: dict[str, str]) -> Metadata:
     def bad(key: str, message: str) -> FormatError:
         return FormatError(f"comment '{TAG} {key}': {message}", path=path, value=tags[key])
 
@@ -158,7 +159,7 @@ def _metadata(path: Path, header: PlyHeader, tags: dict[str, str], frame: Any) -
     if not isinstance(name, str):
         raise bad("name", f"must be a JSON string, not {type(name).__name__}")
     kind = "ply-compressed" if is_packed(header) else "ply"
-    provenance: dict[str, Any] = {**source_record(path), "format": kind, "encoding": header.encoding}
+    provenance: dict[str, Any] = {**record, "format": kind, "encoding": header.encoding}
     foreign = [c for c in header.comments if not c.startswith(TAG + " ")]
     if foreign:
         provenance["comments"] = foreign

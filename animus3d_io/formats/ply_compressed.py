@@ -130,9 +130,8 @@ def write(asset: SplatAsset, path: Path, stage: Stage, **options: Any) -> None:
     opts = PlyCompressedWriteOptions.parse(options, path=path)
     framed = ply.in_ply_frame(asset.replace(motion=None), opts.frame)
     splats = framed.splats.replace(extras={})
-    if opts.order == "morton":
-        splats = splats.subset(morton_order(splats.means))
-    packed = encode(splats)
+    order = morton_order(splats.means) if opts.order == "morton" else None
+    packed = encode(splats, order)  # gathers the splats in file order block by block: no sorted copy
     lost = _lost(asset, packed, path)
     if lost:
         warnings.warn(f"{path}: not stored as given in a compressed PLY: {'; '.join(lost)}", stacklevel=3)

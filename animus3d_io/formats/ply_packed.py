@@ -22,6 +22,8 @@ problem is a located :class:`~animus3d_io.errors.FormatError` (file, element, ro
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -262,34 +264,73 @@ def _unorm(words: np.ndarray, shift: int, bits: int) -> np.ndarray:
     return ((words >> np.uint32(shift)) & np.uint32((1 << bits) - 1)).astype(np.float64) / ((1 << bits) - 1)
 
 
+def _chunk_views(values: np.ndarray) -> list[np.ndarray]:
+    """``values`` ``[N, D]`` as ``[C, 256, D]`` (the whole chunks) and ``[1, r, D]`` (the last, shorter one) views."""
+    n, full = values.shape[0], values.shape[0] - values.shape[0] % CHUNK_SIZE
+    views = [values[:full].reshape(-1, CHUNK_SIZE, values.shape[1])] if full else []
+    if full < n:
+        views.append(values[full:].reshape(1, n - full, values.shape[1]))
+    return views
+
+
 def _lerp3(lo: np.ndarray, hi: np.ndarray, words: np.ndarray) -> np.ndarray:
-    """x, y, z of 11/10/11-bit fractions of the bounds ``lo``/``hi`` [N, 3]."""
+    """x, y, z of 11/10/11-bit fractions of the per-chunk bounds ``lo``/``hi`` [C, 3] (float64)."""
     t = np.stack([_unorm(words, 21, 11), _unorm(words, 11, 10), _unorm(words, 0, 11)], axis=1)
-    return lo * (1.0 - t) + hi * t
+    return _lerp_chunks(lo, hi, t)
+
+
+def _lerp_chunks(lo: np.ndarray, hi: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``lo·(1 − t) + hi·t`` per row of ``t`` [N, 3], each row with the bounds [C, 3] of its chunk."""
+    out = np.empty_like(t)
+    at = 0
+    for part, dest in zip(_chunk_views(t), _chunk_views(out)):
+        c = part.shape[0]
+        low, high = lo[at : at + c, None, :], hi[at : at + c, None, :]
+        np.multiply(low, 1.0 - part, out=dest)
+        dest += high * part
+        at += c
+    return out
+
+
+_ROTATION_FIELD = (np.arange(1024, dtype=np.float64) / 1023 - 0.5) * np.sqrt(2.0)
+"""Each 10-bit ``packed_rotation`` field as its component ``(v/1023 − 0.5)·√2``."""
 
 
 def unpack_rotation(words: np.ndarray) -> np.ndarray:
     """``[N, 4]`` float64 quaternions (w, x, y, z) of the 2+10+10+10-bit ``packed_rotation`` words ``[N]``."""
-    n = words.shape[0]
-    largest = (words >> np.uint32(30)).astype(np.int64)
-    small = np.stack([_unorm(words, 20, 10), _unorm(words, 10, 10), _unorm(words, 0, 10)], axis=1)
-    small = (small - 0.5) * np.sqrt(2.0)
-    q = np.empty((n, 4), np.float64)
-    slots = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[largest]
-    rows = np.arange(n)[:, None]
-    q[rows, slots] = small
-    q[np.arange(n), largest] = np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ij,ij->i", small, small)))
+    largest = (words >> np.uint32(30)).astype(np.uint8)
+    small = np.empty((words.shape[0], 3), np.float64)
+    for j, shift in enumerate((20, 10, 0)):
+        small[:, j] = _ROTATION_FIELD[(words >> np.uint32(shift)) & np.uint32(0x3FF)]
+    derived = np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ij,ij->i", small, small)))
+    q = np.empty((words.shape[0], 4), np.float64)
+    for c in range(4):  # component c is small[c] after the largest, small[c − 1] before it
+        before = small[:, c] if c < 3 else derived
+        after = small[:, c - 1] if c > 0 else derived
+        q[:, c] = np.where(largest == c, derived, np.where(largest > c, before, after))
     return q
 
 
-_SH_TABLE = np.concatenate([[-4.0], (np.arange(1, 255) + 0.5) / 32.0 - 4.0, [4.0]]).astype(np.float32)
-"""The SH coefficient of each byte: ``8·((b + 0.5)/256 − 0.5)``, with 0 → −4 and 255 → +4."""
+DECODE_ROWS = 64 * CHUNK_SIZE
+"""Splats decoded per pass (whole chunks): 16,384, whose temporaries stay in cache."""
+
+THREADS = max(1, min(4, os.cpu_count() or 1))
+"""Blocks encoded or decoded at once, in threads: numpy releases the GIL inside each operation, and every block
+writes rows of its own (1M splats at SH degree 3 on 2 cores: about 1.6 times as fast as one thread)."""
 
 
-def decode_sh_bytes(data: np.ndarray) -> np.ndarray:
+def decode_sh_bytes(data: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """SH coefficients (float32, ``data``'s shape) of the uint8 bytes ``data``: 0 → −4, 255 → +4, else
-    ``8·((b + 0.5)/256 − 0.5)``."""
-    return _SH_TABLE[data]
+    ``8·((b + 0.5)/256 − 0.5)``, computed as ``b/32 − 3.984375`` in float32 (exact: the table's values)
+    into ``out`` if given."""
+    codes = np.asarray(data, np.uint8)
+    if out is None:
+        out = np.empty(codes.shape, np.float32)
+    np.multiply(codes, np.float32(1.0 / 32.0), out=out, dtype=np.float32)
+    out += np.float32(1.0 / 64.0 - 4.0)
+    out[codes == 0] = -SH_LIMIT
+    out[codes == 255] = SH_LIMIT
+    return out
 
 
 def _read_elements(path: Path, header: PlyHeader, layout: PackedLayout) -> dict[str, np.ndarray]:
@@ -329,6 +370,10 @@ def _first_bad(
 def read_splats(path: str | Path, header: PlyHeader) -> Splats:
     """The splats of a compressed PLY whose header is ``header``.
 
+    The rows are decoded in blocks of :data:`DECODE_ROWS` (whole chunks), each while its temporaries sit
+    in cache. When a block holds a value that does not decode (a position or σ beyond float32), the
+    whole-array checks run to name the first bad row of the first check that fails.
+
     Raises:
         FormatError: a header or size problem (:func:`checked_layout`), a non-finite chunk bound, or
             a σ or position that overflows float32; located by element, row and property.
@@ -344,34 +389,18 @@ def read_splats(path: str | Path, header: PlyHeader) -> Splats:
         if not finite.all():
             raise _first_bad(path, finite, CHUNK, name, column, "not finite: a chunk bound must be a number")
     bounds = {n: chunks[n].astype(np.float64) for n in names}
-    vertex = rows[ELEMENT]
-    words = {n: vertex[n].astype(np.uint32) for n in PACKED}
-    n = layout.vertex.count
-    which = np.arange(n) // CHUNK_SIZE
 
-    def per_row(group: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.stack([bounds[g][which] for g in group[:3]], axis=1)
-        hi = np.stack([bounds[g][which] for g in group[3:]], axis=1)
-        return lo, hi
+    def per_chunk(group: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:  # [C, 3] lows and highs
+        return np.stack([bounds[g] for g in group[:3]], axis=1), np.stack([bounds[g] for g in group[3:]], axis=1)
 
-    means = _lerp3(*per_row(POSITION_BOUNDS), words["packed_position"]).astype(np.float32)
-    finite = np.isfinite(means)
-    if not finite.all():
-        raise _first_bad(path, finite, ELEMENT, "packed_position", means, "the position overflows float32")
-    log_sigma = _lerp3(*per_row(SCALE_BOUNDS), words["packed_scale"])
-    with np.errstate(over="ignore"):
-        scales = np.exp(log_sigma).astype(np.float32)
-    finite = np.isfinite(scales)
-    if not finite.all():
-        raise _first_bad(path, finite, ELEMENT, "packed_scale", log_sigma, "log σ overflows float32 σ")
-    color = words["packed_color"]
-    rgb = np.stack([_unorm(color, 24, 8), _unorm(color, 16, 8), _unorm(color, 8, 8)], axis=1)
+    groups = {"position": per_chunk(POSITION_BOUNDS), "scale": per_chunk(SCALE_BOUNDS)}
     if layout.color_bounds:
-        lo, hi = per_row(COLOR_BOUNDS)
-        rgb = lo * (1.0 - rgb) + hi * rgb
+        groups["color"] = per_chunk(COLOR_BOUNDS)
+    vertex = rows[ELEMENT]
+    words = {n: vertex[n] for n in PACKED}
+    n = layout.vertex.count
     k = (layout.sh_degree + 1) ** 2
-    sh = np.zeros((n, k, 3), np.float32)
-    sh[:, 0, :] = (rgb - 0.5) / SH_C0
+    rest = None
     if layout.sh is not None and k > 1:
         block = rows[SH]
         if block.dtype.names is None:  # [N, width] bytes: pick the f_rest columns in order
@@ -380,15 +409,69 @@ def read_splats(path: str | Path, header: PlyHeader) -> Splats:
             rest = block if picks == list(range(block.shape[1])) else block[:, picks]
         else:
             rest = np.stack([block[name] for name in f_rest_names(k - 1)], axis=1)
-        sh[:, 1:, :] = decode_sh_bytes(rest).reshape(n, 3, k - 1).transpose(0, 2, 1)  # channel-major f_rest
-    quats = unit_quats(
-        unpack_rotation(words["packed_rotation"]).astype(np.float32),
-        path=path,
-        element=ELEMENT,
-        attribute="packed_rotation",
+    out = Splats(
+        means=np.empty((n, 3), np.float32),
+        quats=np.empty((n, 4), np.float32),
+        scales=np.empty((n, 3), np.float32),
+        opacities=np.empty(n, np.float32),
+        sh=np.zeros((n, k, 3), np.float32),
     )
-    opacities = (color & np.uint32(0xFF)).astype(np.float32) / np.float32(255.0)
-    return Splats(means=means, quats=quats, scales=scales, opacities=opacities, sh=sh)
+    blocks = [slice(start, min(start + DECODE_ROWS, n)) for start in range(0, n, DECODE_ROWS)]
+    with ThreadPoolExecutor(THREADS) as pool:
+        decoded = list(pool.map(lambda rows: _decode_block(out, rows, words, groups, rest), blocks))
+    if not all(decoded):
+        raise _value_error(path, words, groups)
+    quats = unit_quats(out.quats, path=path, element=ELEMENT, attribute="packed_rotation")
+    return out.replace(quats=quats)
+
+
+def _decode_block(
+    out: Splats,
+    rows: slice,
+    words: dict[str, np.ndarray],
+    groups: dict[str, tuple[np.ndarray, np.ndarray]],
+    rest: np.ndarray | None,
+) -> bool:
+    """Rows ``rows`` (from a chunk boundary) decoded into ``out``'s arrays; False if a position or σ overflows."""
+    chunk = slice(rows.start // CHUNK_SIZE, -(-rows.stop // CHUNK_SIZE))
+
+    def bounds(name: str) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = groups[name]
+        return lo[chunk], hi[chunk]
+
+    means = out.means[rows]
+    means[...] = _lerp3(*bounds("position"), words["packed_position"][rows])
+    with np.errstate(over="ignore"):
+        scales = out.scales[rows]
+        np.exp(_lerp3(*bounds("scale"), words["packed_scale"][rows]), out=scales, dtype=np.float64, casting="unsafe")
+    if not (np.isfinite(means).all() and np.isfinite(scales).all()):
+        return False
+    color = words["packed_color"][rows]
+    rgb = np.stack([_unorm(color, 24, 8), _unorm(color, 16, 8), _unorm(color, 8, 8)], axis=1)
+    if "color" in groups:
+        rgb = _lerp_chunks(*bounds("color"), rgb)
+    sh = out.sh[rows]
+    sh[:, 0, :] = (rgb - 0.5) / SH_C0
+    if rest is not None:
+        k = sh.shape[1]
+        sh[:, 1:, :] = decode_sh_bytes(rest[rows]).reshape(-1, 3, k - 1).transpose(0, 2, 1)  # channel-major f_rest
+    out.quats[rows] = unpack_rotation(words["packed_rotation"][rows])
+    np.divide((color & np.uint32(0xFF)).astype(np.float32), np.float32(255.0), out=out.opacities[rows])
+    return True
+
+
+def _value_error(
+    path: Path, words: dict[str, np.ndarray], groups: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> FormatError:
+    """The located error of a file whose positions or σ do not all decode, checked over every row in order."""
+    means = _lerp3(*groups["position"], words["packed_position"]).astype(np.float32)
+    finite = np.isfinite(means)
+    if not finite.all():
+        return _first_bad(path, finite, ELEMENT, "packed_position", means, "the position overflows float32")
+    log_sigma = _lerp3(*groups["scale"], words["packed_scale"])
+    with np.errstate(over="ignore"):
+        finite = np.isfinite(np.exp(log_sigma).astype(np.float32))
+    return _first_bad(path, finite, ELEMENT, "packed_scale", log_sigma, "log σ overflows float32 σ")
 
 
 # ----------------------------------------------------------------------------------------- encode
@@ -416,19 +499,25 @@ def _pack_unorm(t: np.ndarray, bits: int) -> np.ndarray:
     return np.clip(np.floor(t * top + 0.5), 0, top).astype(np.uint32)
 
 
-def _chunk_bounds(values: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-chunk ``(min, max)`` of ``values`` [N, 3], as float32 (what the file holds)."""
-    return (
-        np.minimum.reduceat(values, starts, axis=0).astype(np.float32),
-        np.maximum.reduceat(values, starts, axis=0).astype(np.float32),
-    )
-
-
-def _fractions(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, which: np.ndarray) -> np.ndarray:
-    """(v − min)/(max − min) per row, 0 where a chunk's range is empty."""
-    lo64, span = lo.astype(np.float64)[which], (hi.astype(np.float64) - lo.astype(np.float64))[which]
+def _bounds_and_fractions(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-chunk ``(min, max)`` of ``values`` [m, 3] (whole chunks from a chunk boundary) as float32 (what the file
+    holds), and each row's ``(v − min)/(max − min)`` against its chunk's float32 bounds (0 where a range is empty)."""
+    starts = np.arange(0, values.shape[0], CHUNK_SIZE)
+    lo = np.minimum.reduceat(values, starts, axis=0).astype(np.float32)  # reduceat: much faster than min(axis=1)
+    hi = np.maximum.reduceat(values, starts, axis=0).astype(np.float32)
+    lo64 = lo.astype(np.float64)
+    span = hi.astype(np.float64) - lo64
     safe = np.where(span > 0, span, 1.0)
-    return np.where(span > 0, np.clip((values - lo64) / safe, 0.0, 1.0), 0.0)
+    t = np.empty_like(values)
+    at = 0
+    for part, dest in zip(_chunk_views(values), _chunk_views(t)):
+        chunk = slice(at, at + part.shape[0])
+        np.subtract(part, lo64[chunk, None, :], out=dest)
+        np.divide(dest, safe[chunk, None, :], out=dest)
+        np.clip(dest, 0.0, 1.0, out=dest)
+        np.copyto(dest, 0.0, where=~(span[chunk, None, :] > 0))
+        at += part.shape[0]
+    return lo, hi, t
 
 
 def _pack3(t: np.ndarray) -> np.ndarray:
@@ -442,53 +531,89 @@ def _pack3(t: np.ndarray) -> np.ndarray:
 def pack_rotation(quats: np.ndarray) -> np.ndarray:
     """``[N]`` uint32 2+10+10+10-bit words of unit quaternions ``[N, 4]`` (w, x, y, z)."""
     q = np.asarray(quats, np.float64)
-    n = q.shape[0]
     norm = np.linalg.norm(q, axis=1, keepdims=True)
     q = q / np.where(norm > 0, norm, 1.0)
     largest = np.argmax(np.abs(q), axis=1)
-    q = q * np.where(q[np.arange(n), largest] < 0, -1.0, 1.0)[:, None]
-    slots = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[largest]
-    small = q[np.arange(n)[:, None], slots] * (np.sqrt(2.0) / 2.0) + 0.5
+    q *= np.where(np.take_along_axis(q, largest[:, None], axis=1) < 0, -1.0, 1.0)
     word = largest.astype(np.uint32) << np.uint32(30)
-    for i, shift in enumerate((20, 10, 0)):
-        word |= _pack_unorm(small[:, i], 10) << np.uint32(shift)
+    for j, shift in enumerate((20, 10, 0)):  # the j-th of the three others, in w, x, y, z order
+        small = np.where(largest > j, q[:, j], q[:, j + 1]) * (np.sqrt(2.0) / 2.0) + 0.5
+        word |= _pack_unorm(small, 10) << np.uint32(shift)
     return word
 
 
-def encode(splats: Splats) -> Packed:
-    """Pack splats (in file order: the caller sorts them) into the arrays of a compressed PLY."""
+ENCODE_CHUNKS = 64
+"""Chunks (of :data:`CHUNK_SIZE` splats) encoded per pass: 16,384 splats, whose temporaries stay in cache."""
+
+
+def encode(splats: Splats, order: np.ndarray | None = None) -> Packed:
+    """Pack splats into the arrays of a compressed PLY.
+
+    Args:
+        splats: N splats.
+        order: ``[N]`` indices of the splats in file order (a permutation, e.g.
+            :func:`~animus3d_io.formats.morton.morton_order`), or None to write them in their own order.
+            Rows are gathered block by block, so the splats are never copied whole.
+    """
     n = splats.count
-    starts = np.arange(0, n, CHUNK_SIZE)
-    which = np.arange(n) // CHUNK_SIZE
-    means = splats.means.astype(np.float64)
-    log_sigma = log_scale(splats.scales).astype(np.float64)
-    clamped_scales = int(np.count_nonzero(np.abs(log_sigma) > LOG_SCALE_LIMIT))
-    log_sigma = np.clip(log_sigma, -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)
-    rgb = splats.sh[:, 0, :].astype(np.float64) * SH_C0 + 0.5
-    columns: list[np.ndarray] = []
-    words = np.zeros((n, 4), np.uint32)
-    if n:
-        for slot, values in ((0, means), (2, log_sigma)):
-            lo, hi = _chunk_bounds(values, starts)
-            words[:, slot] = _pack3(_fractions(values, lo, hi, which))
-            columns += [lo, hi]
-        lo, hi = _chunk_bounds(rgb, starts)
-        columns += [lo, hi]
-        t = _fractions(rgb, lo, hi, which)
-        alpha = _pack_unorm(splats.opacities.astype(np.float64), 8)
-        words[:, 3] = (
-            (_pack_unorm(t[:, 0], 8) << np.uint32(24))
-            | (_pack_unorm(t[:, 1], 8) << np.uint32(16))
-            | (_pack_unorm(t[:, 2], 8) << np.uint32(8))
-            | alpha
-        )
-        words[:, 1] = pack_rotation(splats.quats)
-    chunks = np.concatenate(columns, axis=1) if n else np.zeros((0, 18), np.float32)
+    if order is not None and len(order) != n:
+        raise ValueError(f"order has {len(order)} entries for {n} splats")
     k = splats.sh.shape[1]
-    rest = splats.sh[:, 1:, :].transpose(0, 2, 1).reshape(n, 3 * (k - 1))  # channel-major f_rest, float32
+    chunks = np.zeros((-(-n // CHUNK_SIZE), 18), np.float32)
+    words = np.zeros((n, 4), np.uint32)
+    sh = np.empty((n, 3 * (k - 1)), np.uint8)
+    rows = ENCODE_CHUNKS * CHUNK_SIZE
+
+    def block(start: int) -> tuple[int, int]:  # rows start.. of their own: blocks run in threads
+        stop = min(start + rows, n)
+        pick = slice(start, stop) if order is None else np.asarray(order[start:stop])
+        bounds, scales_out, sh_out = _encode_block(splats, pick, words[start:stop], sh[start:stop])
+        chunks[start // CHUNK_SIZE : start // CHUNK_SIZE + len(bounds)] = bounds
+        return scales_out, sh_out
+
+    with ThreadPoolExecutor(THREADS) as pool:
+        counts = list(pool.map(block, range(0, n, rows)))
+    return Packed(chunks, words, sh, sum(c[0] for c in counts), sum(c[1] for c in counts))
+
+
+def _encode_block(
+    splats: Splats, pick: slice | np.ndarray, words: np.ndarray, sh_bytes: np.ndarray
+) -> tuple[np.ndarray, int, int]:
+    """Rows ``pick`` (whole chunks, from a chunk boundary) into ``words`` [m, 4] and ``sh_bytes`` [m, 3(K−1)].
+
+    Returns:
+        ``(chunk bounds [c, 18] float32, clamped log σ count, clamped SH count)``.
+    """
+    m = words.shape[0]
+    means = splats.means[pick].astype(np.float64)
+    log_sigma = log_scale(splats.scales[pick]).astype(np.float64)
+    clamped_scales = int(np.count_nonzero(np.abs(log_sigma) > LOG_SCALE_LIMIT))
+    np.clip(log_sigma, -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT, out=log_sigma)
+    sh = splats.sh[pick]  # [m, K, 3] float32, in file order
+    rgb = sh[:, 0, :].astype(np.float64) * SH_C0 + 0.5
+    columns: list[np.ndarray] = []
+    for slot, values in ((0, means), (2, log_sigma)):
+        lo, hi, t = _bounds_and_fractions(values)
+        words[:, slot] = _pack3(t)
+        columns += [lo, hi]
+    lo, hi, t = _bounds_and_fractions(rgb)
+    columns += [lo, hi]
+    alpha = _pack_unorm(splats.opacities[pick].astype(np.float64), 8)
+    words[:, 3] = (
+        (_pack_unorm(t[:, 0], 8) << np.uint32(24))
+        | (_pack_unorm(t[:, 1], 8) << np.uint32(16))
+        | (_pack_unorm(t[:, 2], 8) << np.uint32(8))
+        | alpha
+    )
+    words[:, 1] = pack_rotation(splats.quats[pick])
+    rest = sh[:, 1:, :].transpose(0, 2, 1).reshape(m, -1)  # channel-major f_rest, float32 (a copy)
     clamped_sh = int(np.count_nonzero(np.abs(rest) > SH_LIMIT))
-    sh = np.clip(np.trunc(rest * np.float32(32.0) + np.float32(128.0)), 0, 255).astype(np.uint8)  # (v/8 + ½)·256
-    return Packed(chunks.astype(np.float32), words, sh, clamped_scales, clamped_sh)
+    rest *= np.float32(32.0)  # (v/8 + ½)·256, truncated, in float32 as splat-transform does
+    rest += np.float32(128.0)
+    np.trunc(rest, out=rest)
+    np.clip(rest, 0, 255, out=rest)
+    sh_bytes[...] = rest
+    return np.concatenate(columns, axis=1), clamped_scales, clamped_sh
 
 
 # ------------------------------------------------------------------------------ validate / describe

@@ -151,6 +151,20 @@ def decode_palette(meta: SogMeta, centroids: np.ndarray, path: Path, image: str)
     return _linear(attr.mins[0], attr.maxs[0], entries), degree
 
 
+def _all_finite(values: np.ndarray) -> bool:
+    """No NaN or ±Inf in ``values`` (``min`` and ``max`` propagate NaN): two reductions, no mask."""
+    return values.size == 0 or bool(np.isfinite(values.min()) and np.isfinite(values.max()))
+
+
+def _check_finite(path: Path, image: str, values: np.ndarray, what: str) -> None:
+    """Raise the located error of the first splat whose ``values`` (``[N, ...]``) are not all finite."""
+    if _all_finite(values):
+        return
+    rows = values.reshape(values.shape[0], -1)
+    finite = np.isfinite(rows).all(axis=1)
+    raise _located(path, image, ~finite, rows, f"{what} overflows float32")
+
+
 def decode(meta: SogMeta, images: Images, path: Path, names: dict[str, str]) -> Splats:
     """The splats of a SOG: ``meta`` and its decoded ``images`` (each already checked to hold N texels).
 
@@ -184,12 +198,12 @@ def decode(meta: SogMeta, images: Images, path: Path, names: dict[str, str]) -> 
     if not np.isfinite(scales).all():
         bad = ~np.isfinite(scales).all(axis=1)
         raise _located(path, names["scales"], bad, s[:, :3], "log σ of these indices overflows float32 σ")
-    sh = dc[:, None, :]
+    palette, label = None, None
     if images.sh_n is not None:
-        palette, degree = decode_palette(meta, images.sh_n[0], path, names["shN_centroids"])
+        palette64, degree = decode_palette(meta, images.sh_n[0], path, names["shN_centroids"])
         labels = _texels(images.sh_n[1], n)
-        label = labels[:, 0].astype(np.int64) + 256 * labels[:, 1].astype(np.int64)
-        limit = min(palette.shape[0], meta.palette if meta.palette is not None else palette.shape[0])
+        label = labels[:, 0].astype(np.intp) + 256 * labels[:, 1].astype(np.intp)
+        limit = min(palette64.shape[0], meta.palette if meta.palette is not None else palette64.shape[0])
         bad = label >= limit
         if bad.any():
             raise _located(
@@ -199,18 +213,18 @@ def decode(meta: SogMeta, images: Images, path: Path, names: dict[str, str]) -> 
                 label,
                 f"an SH label must be below the palette size {limit} (shN.count and the centroid image's rows)",
             )
-        sh = np.concatenate([sh, palette[label]], axis=1)
-    sh = sh.astype(np.float32)
-    for image, values, what in (
-        (names["means_l"], means, "the position"),
-        (names["sh0"], sh[:, 0, :], "the DC coefficient"),
-        (names.get("shN_labels", ""), sh[:, 1:, :], "an SH coefficient"),
-    ):
-        if values.size == 0:
-            continue
-        finite = np.isfinite(values.reshape(n, -1)).all(axis=1)
-        if not finite.all():
-            raise _located(path, image, ~finite, values.reshape(n, -1), f"{what} overflows float32")
+        # converted once per entry, then gathered (the same values); a slot for the DC in front makes each
+        # gathered row a whole contiguous row of ``sh`` (three times as fast as gathering into ``sh[:, 1:]``)
+        palette = np.zeros((palette64.shape[0], 1 + palette64.shape[1], 3), np.float32)
+        palette[:, 1:, :] = palette64
+    sh = np.empty((n, 1 if palette is None else palette.shape[1], 3), np.float32)
+    if palette is not None and label is not None:
+        np.take(palette, label, axis=0, out=sh, mode="clip")  # labels checked above
+    sh[:, 0, :] = dc
+    _check_finite(path, names["means_l"], means, "the position")
+    _check_finite(path, names["sh0"], sh[:, 0, :], "the DC coefficient")
+    if palette is not None and not _all_finite(palette[:, 1:]):  # every SH value is a palette entry's
+        _check_finite(path, names["shN_labels"], sh[:, 1:, :], "an SH coefficient")
     return Splats(means=means, quats=quats, scales=scales, opacities=opacities, sh=sh)
 
 

@@ -31,9 +31,9 @@ from ..asset import Metadata, SplatAsset
 from ..atomic import Stage
 from ..errors import FormatError, Problem
 from ..frame import CoordinateFrame, as_frame
-from ..provenance import source_record
 from ..splats import Splats
 from ..transforms import convert_frame
+from .hashing import source_record_later
 from .losses import Losses
 from .splat_options import SplatReadOptions, SplatWriteOptions
 from .value_checks import check_values
@@ -115,8 +115,10 @@ def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None)
     """
     path = Path(path)
     opts = SplatReadOptions.parse({"assume_frame": assume_frame}, path=path)
-    splats = decode(_records(path), path)
-    provenance = {**source_record(path), "format": "splat"}
+    records = _records(path)
+    record = source_record_later(path)  # hashed in a thread while the records are decoded
+    splats = decode(records, path)
+    provenance = {**record.result(), "format": "splat"}
     frame = opts.assume_frame or as_frame(WRITTEN_FRAME)
     return SplatAsset(splats, None, Metadata(name=path.stem, frame=frame, provenance=provenance))
 

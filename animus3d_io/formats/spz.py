@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import warnings
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -64,37 +65,46 @@ def sniff(head: bytes, path: Path) -> bool:
 
 
 def decode_splats(container: Container) -> tuple[Splats, list[str]]:
-    """The splats of a parsed SPZ file and the notes for warnings (band 4 dropped, overfull rotations)."""
+    """The splats of a parsed SPZ file and the notes for warnings (band 4 dropped, overfull rotations).
+
+    The blocks are decoded in threads (numpy releases the GIL), the SH in row ranges of their own.
+    """
     h, b = container.header, container.blocks
     n, notes = h.num_points, []
-    if h.version == 2:
-        quats, overfull = codec.decode_rotations_v2(b["rotations"])
-    else:
-        quats, overfull = codec.decode_rotations(b["rotations"])
+    kept = min(h.sh_degree, 3)
+    sh = np.empty((n, codec.SH_DIMS[kept] + 1, 3), np.float32)  # filled in place: no concatenation
+    rest = np.asarray(b["sh"], np.uint8).reshape(n, 3 * codec.SH_DIMS[h.sh_degree]) if h.sh_degree > 0 else None
+
+    def sh_rows(start: int, stop: int) -> None:
+        codec.decode_colors(b["colors"][3 * start : 3 * stop], out=sh[start:stop, 0, :])
+        if rest is None:
+            return
+        if h.sh_degree == 4:
+            sh[start:stop, 1:, :] = codec.decode_sh(rest[start:stop], stop - start, 4)[:, : codec.SH_DIMS[3]]
+        else:
+            codec.decode_sh(rest[start:stop], stop - start, h.sh_degree, out=sh[start:stop, 1:, :])
+
+    share = -(-n // codec.THREADS) or 1
+    with ThreadPoolExecutor(codec.THREADS) as pool:
+        rotations = pool.submit(codec.decode_rotations_v2 if h.version == 2 else codec.decode_rotations, b["rotations"])
+        means = pool.submit(codec.decode_positions, b["positions"], h.fractional_bits)
+        parts = [pool.submit(sh_rows, a, min(a + share, n)) for a in range(0, n, share)]
+        scales, alphas = codec.decode_scales(b["scales"]), codec.decode_alphas(b["alphas"])
+        for part in parts:
+            part.result()
+        quats, overfull = rotations.result()
     if overfull.any():
         rows = np.flatnonzero(overfull)
         notes.append(
             f"rotations: {rows.size} splat(s) (first: splat {int(rows[0])}) store components whose squares sum "
             "above 1, which no writer makes; their derived component is taken as 0 and the quaternion normalised"
         )
-    kept = min(h.sh_degree, 3)
-    sh = np.empty((n, codec.SH_DIMS[kept] + 1, 3), np.float32)  # filled in place: no concatenation
-    codec.decode_colors(b["colors"], out=sh[:, 0, :])
     if h.sh_degree == 4:
         notes.append(
             f"SH degree 4: the 9 band-4 coefficients per colour channel are dropped (the asset holds degree 3 "
             f"at most), {27 * n} values in all"
         )
-        sh[:, 1:, :] = codec.decode_sh(b["sh"], n, 4)[:, : codec.SH_DIMS[3]]
-    elif h.sh_degree > 0:
-        codec.decode_sh(b["sh"], n, h.sh_degree, out=sh[:, 1:, :])
-    splats = Splats(
-        means=codec.decode_positions(b["positions"], h.fractional_bits),
-        quats=quats,
-        scales=codec.decode_scales(b["scales"]),
-        opacities=codec.decode_alphas(b["alphas"]),
-        sh=sh,
-    )
+    splats = Splats(means=means.result(), quats=quats, scales=scales, opacities=alphas, sh=sh)
     return splats, notes
 
 

@@ -26,6 +26,8 @@ that the writer can report them instead of clamping silently.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -44,6 +46,8 @@ ROTATION_MAG = (1 << 9) - 1
 CHUNK_ROWS = 1 << 11
 """Splats encoded per pass of :func:`encode_sh`: its float64 and int16 temporaries (1 MiB at degree 3) stay in
 cache, which makes the pass about twice as fast as whole-array arithmetic."""
+THREADS = max(1, min(4, os.cpu_count() or 1))
+"""Threads :func:`encode_sh` runs on (numpy releases the GIL inside each operation)."""
 SH_DIMS = (0, 3, 8, 15, 24)
 """Coefficients per colour channel above DC, by SH degree 0..4 (SPZ goes up to degree 4)."""
 
@@ -176,11 +180,32 @@ def encode_sh(rest: np.ndarray, sh1_bits: int = 5, sh_rest_bits: int = 4) -> tup
     bucket = np.full(width, sh_bucket(sh_rest_bits), np.int16)
     bucket[: min(width, 9)] = sh_bucket(sh1_bits)  # degree 1: the first 3 coefficients × 3 channels
     offset, mask = 128 + bucket // 2, ~(bucket - 1)
-    rows = min(CHUNK_ROWS, max(n, 1))
+    share = -(-n // THREADS // CHUNK_ROWS) * CHUNK_ROWS or CHUNK_ROWS  # rows per thread, whole chunks
+    with ThreadPoolExecutor(THREADS) as pool:  # numpy releases the GIL; each thread writes rows of its own
+        list(
+            pool.map(
+                lambda a: _encode_sh_rows(flat, codes, outside, a, min(a + share, n), offset, mask), range(0, n, share)
+            )
+        )
+    return codes, outside.reshape(rest.shape)
+
+
+def _encode_sh_rows(
+    flat: np.ndarray,
+    codes: np.ndarray,
+    outside: np.ndarray,
+    first: int,
+    end: int,
+    offset: np.ndarray,
+    mask: np.ndarray,
+) -> None:
+    """Rows ``first..end`` of :func:`encode_sh`, :data:`CHUNK_ROWS` at a time in scratch buffers of their own."""
+    width = flat.shape[1]
+    rows = min(CHUNK_ROWS, max(end - first, 1))
     x, half = np.empty((2, rows, width), np.float64)
     q = np.empty((rows, width), np.int16)
-    for start in range(0, n, rows):
-        stop = min(start + rows, n)
+    for start in range(first, end, rows):
+        stop = min(start + rows, end)
         xs, hs, qs = x[: stop - start], half[: stop - start], q[: stop - start]
         np.multiply(flat[start:stop], 128.0, out=xs, dtype=np.float64)  # exact for float32 input
         np.copysign(0.5, xs, out=hs)
@@ -196,7 +221,6 @@ def encode_sh(rest: np.ndarray, sh1_bits: int = 5, sh_rest_bits: int = 4) -> tup
         qs &= mask  # the multiple of the bucket below q + b/2: C's (q + b/2) / b * b for q + b/2 >= 0
         np.clip(qs, 0, 255, out=qs)
         codes[start:stop] = qs
-    return codes, outside.reshape(rest.shape)
 
 
 def decode_sh(block: np.ndarray, n: int, degree: int, out: np.ndarray | None = None) -> np.ndarray:

@@ -58,8 +58,8 @@ MAX_COMPRESSION_RATIO = 1024
 """A version-4 file of S bytes may declare at most ``S · 1024 / 9`` points (the reference reader's bound)."""
 ZSTD_LEVEL = 9
 """The zstd level of the streams we write by default. The reference writer uses 12; on 1M splats at SH degree 3
-(``bench/formats.py``, see ``docs/formats_speed.md``) level 9 compresses 2.7 times as fast and its files are
-1.5 % larger on capture-like data (0.8 % on random data). ``compression_level=12`` writes the reference's."""
+(``bench/formats.py --spz-levels 9,12``, see ``docs/formats_speed.md``) a save at level 9 takes 0.58× the time of one
+at level 12, and its files are 1.5 % larger on capture-like data. ``compression_level=12`` writes the reference's."""
 ZSTD_THREADS = -1
 """zstd worker threads per stream (-1: one per CPU). Any count from 1 up writes the same bytes (zstd's
 multithreaded mode cuts the input into the same jobs whatever the count), so files do not depend on the machine."""

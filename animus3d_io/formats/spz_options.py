@@ -44,7 +44,9 @@ class SpzWriteOptions(FormatOptions):
             SPZ's ranges, units other than mm/cm/m/km, a linear colour space): warn (say what is lost, then
             write) or error (refuse to write).
         compression_level: the zstd level (1..22) of version 4, or the gzip level (1..9) of version 3; none:
-            the reference writer's, zstd 12 and gzip 6. Lower levels write faster; reading is unaffected.
+            zstd 9 (the reference writer uses 12: its files are about 1.5 % smaller, and a save takes about
+            1.7 times as long; docs/formats_speed.md) and gzip 6 (the reference's). Lower levels write faster;
+            reading is unaffected. zstd runs on every CPU; the bytes do not depend on how many there are.
     """
 
     FORMAT: ClassVar[str] = "SPZ"

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -33,6 +33,8 @@ from ..splats import Splats
 from .clustering import codebook_1d, kmeans
 from .sog_meta import CODEBOOK_SIZE, MAX_PALETTE, SH_COEFFS, SogMeta
 from .value_checks import unit_quats
+
+_T = TypeVar("_T")
 
 QUAT_TAGS = range(252, 256)
 """Alpha values of ``quats``: 252 + the index (w, x, y, z) of the largest component."""
@@ -103,6 +105,13 @@ def _located(path: Path, image: str, bad: np.ndarray, values: np.ndarray, messag
     )
 
 
+def _given(value: _T | None, path: Path, pointer: str) -> _T:
+    """``value``, which ``parse_meta`` always sets for this version; else the located error of its absence."""
+    if value is None:
+        raise FormatError(f"meta.json {pointer}: missing (this SOG version needs it)", path=path, element="meta.json")
+    return value
+
+
 def decode_quats(texels: np.ndarray, path: Path, image: str) -> np.ndarray:
     """``[N, 4]`` float32 (w, x, y, z) of ``quats`` texels ``[N, 4]``; an alpha outside 252..255 is an error."""
     tag = texels[:, 3].astype(np.int64)
@@ -118,10 +127,9 @@ def decode_quats(texels: np.ndarray, path: Path, image: str) -> np.ndarray:
     return unit_quats(q.astype(np.float32), path=path, element=image, attribute="quats")
 
 
-def decode_means(meta: SogMeta, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def decode_means(meta: SogMeta, lo: np.ndarray, hi: np.ndarray, path: Path) -> np.ndarray:
     """``[N, 3]`` float32 positions of the ``means_l``/``means_u`` texels ``[N, 4]``."""
-    mins, maxs = meta.means.mins, meta.means.maxs
-    assert mins is not None and maxs is not None  # parse_meta always sets them for means
+    mins, maxs = _given(meta.means.mins, path, "/means/mins"), _given(meta.means.maxs, path, "/means/maxs")
     span = np.where(maxs - mins != 0, maxs - mins, 1.0)  # splat-transform: `maxs - mins || 1`
     v = lo[:, :3].astype(np.float64) + 256.0 * hi[:, :3].astype(np.float64)
     return inverse_log_transform(mins + span * (v / 65535.0)).astype(np.float32)
@@ -143,12 +151,11 @@ def decode_palette(meta: SogMeta, centroids: np.ndarray, path: Path, image: str)
         )
     coeffs = SH_COEFFS[degree]
     entries = centroids[:, :, :3].reshape(height * PALETTE_ROW, coeffs, 3)
-    attr = meta.sh_n
-    assert attr is not None
+    attr = _given(meta.sh_n, path, "/shN")
     if attr.codebook is not None:
         return attr.codebook[entries], degree
-    assert attr.mins is not None and attr.maxs is not None
-    return _linear(attr.mins[0], attr.maxs[0], entries), degree
+    mins, maxs = _given(attr.mins, path, "/shN/mins"), _given(attr.maxs, path, "/shN/maxs")
+    return _linear(mins[0], maxs[0], entries), degree
 
 
 def _all_finite(values: np.ndarray) -> bool:
@@ -179,19 +186,17 @@ def decode(meta: SogMeta, images: Images, path: Path, names: dict[str, str]) -> 
             image and splat index.
     """
     n = meta.count
-    means = decode_means(meta, _texels(images.means_l, n), _texels(images.means_u, n))
+    means = decode_means(meta, _texels(images.means_l, n), _texels(images.means_u, n), path)
     quats = decode_quats(_texels(images.quats, n), path, names["quats"])
     s, c = _texels(images.scales, n), _texels(images.sh0, n)
     if meta.version == 2:
-        assert meta.scales.codebook is not None and meta.sh0.codebook is not None
-        log_sigma = meta.scales.codebook[s[:, :3]]
-        dc = meta.sh0.codebook[c[:, :3]]
+        log_sigma = _given(meta.scales.codebook, path, "/scales/codebook")[s[:, :3]]
+        dc = _given(meta.sh0.codebook, path, "/sh0/codebook")[c[:, :3]]
         opacities = c[:, 3].astype(np.float32) / np.float32(255.0)
     else:
-        assert meta.scales.mins is not None and meta.scales.maxs is not None
-        assert meta.sh0.mins is not None and meta.sh0.maxs is not None
-        log_sigma = _linear(meta.scales.mins, meta.scales.maxs, s[:, :3])
-        linear = _linear(meta.sh0.mins, meta.sh0.maxs, c)
+        scale_range = _given(meta.scales.mins, path, "/scales/mins"), _given(meta.scales.maxs, path, "/scales/maxs")
+        log_sigma = _linear(*scale_range, s[:, :3])
+        linear = _linear(_given(meta.sh0.mins, path, "/sh0/mins"), _given(meta.sh0.maxs, path, "/sh0/maxs"), c)
         dc, opacities = linear[:, :3], sigmoid(linear[:, 3])
     with np.errstate(over="ignore"):
         scales = np.exp(log_sigma).astype(np.float32)

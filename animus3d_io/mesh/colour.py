@@ -16,11 +16,23 @@ Colours come back display-encoded (sRGB) in [0, 1], which is what the asset's de
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numpy as np
 
 from .sampling import interpolate
 from .source import ColourSource
 from .texture import bilinear, linear_to_srgb, srgb_to_linear
+
+_T = TypeVar("_T")
+
+
+def _set(value: _T | None, field: str) -> _T:
+    """``value``, which ``source._colour`` sets with the colour kind; a missing one is a bug of ours, said so."""
+    if value is None:
+        raise RuntimeError(f"mesh colour source: kind set but its '{field}' is missing (a bug in animus3d_io.mesh)")
+    return value
+
 
 DEFAULT_GREY = 0.5
 """Colour of a mesh with no colour at all: mid grey, which is SH DC = 0 (``0.5 + C0 · 0``)."""
@@ -40,22 +52,18 @@ def sample_rgba(colour: ColourSource, faces: np.ndarray, face: np.ndarray, bary:
     """
     n = face.size
     if colour.kind == "texture":
-        assert colour.uv is not None and colour.image is not None  # set together by source._colour
-        uv = interpolate(colour.uv, faces, face, bary)
-        rgba = bilinear(colour.image, uv) / 255.0
+        uv = interpolate(_set(colour.uv, "uv"), faces, face, bary)
+        rgba = bilinear(_set(colour.image, "image"), uv) / 255.0
         if colour.factor is not None:
             rgba[:, :3] = linear_to_srgb(srgb_to_linear(rgba[:, :3]) * colour.factor[:3])
             rgba[:, 3] *= colour.factor[3]
         return rgba
     if colour.kind == "vertex":
-        assert colour.vertex_rgba is not None
-        return interpolate(colour.vertex_rgba, faces, face, bary) / 255.0
+        return interpolate(_set(colour.vertex_rgba, "vertex_rgba"), faces, face, bary) / 255.0
     if colour.kind == "face":
-        assert colour.face_rgba is not None
-        return colour.face_rgba[face].astype(np.float64) / 255.0
+        return _set(colour.face_rgba, "face_rgba")[face].astype(np.float64) / 255.0
     if colour.kind == "material":
-        assert colour.rgba is not None
-        return np.tile(colour.rgba, (n, 1))
+        return np.tile(_set(colour.rgba, "rgba"), (n, 1))
     out = np.full((n, 4), DEFAULT_GREY)
     out[:, 3] = 1.0
     return out

@@ -73,19 +73,31 @@ def _weight_names(stem: str, variant: str) -> list[str]:
     return [name, index]
 
 
-def _check_weights(folder: Path, stem: str, variant: str) -> str | None:
+def weights_problem(
+    folder: Path,
+    stem: str,
+    variant: str,
+    *,
+    others_glob: str = "*.safetensors",
+    variant_hint: str = "--weights-variant",
+) -> str | None:
+    """Why ``folder`` lacks the safetensors weights ``stem`` (of ``variant``), or None when they are there.
+
+    Names pickle-only folders (refused: a pickle can run code) and other variants found (``others_glob``,
+    after ``stem``), with ``variant_hint`` as the option to pass. Shared by the prior's and stage 3's checks.
+    """
     names = _weight_names(stem, variant)
     if any((folder / n).is_file() for n in names):
         return None
     pickles = sorted(p.name for p in folder.glob(f"{stem}*.bin"))
-    others = sorted(p.name for p in folder.glob(f"{stem}*.safetensors"))
+    others = sorted(p.name for p in folder.glob(f"{stem}{others_glob}"))
     if pickles and not others:
         return (
             f"no {names[0]}, only PyTorch pickle weights ({', '.join(pickles)}); animus3d loads safetensors only "
             "(a pickle can run code): download the .safetensors files of the model"
         )
     if others:
-        return f"no {names[0]} (found {', '.join(others)}: pass the matching --weights-variant, e.g. fp16)"
+        return f"no {names[0]} (found {', '.join(others)}: pass the matching {variant_hint}, e.g. fp16)"
     return f"no {names[0]}"
 
 
@@ -110,7 +122,7 @@ def check_weights_folder(root: Path, variant: str = "") -> list[str]:
             continue
         if not (folder / "config.json").is_file():
             problems.append(f"{part}/config.json: missing")
-        why = _check_weights(folder, stem, variant)
+        why = weights_problem(folder, stem, variant)
         if why is not None:
             problems.append(f"{part}/: {why}")
     tok = root / "tokenizer"

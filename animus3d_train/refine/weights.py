@@ -27,7 +27,7 @@ from typing import Any
 
 import torch
 
-from ..priors.weights import PriorWeightsError
+from ..priors.weights import PriorWeightsError, weights_problem
 
 _HUB_ID = re.compile(r"^[A-Za-z0-9][\w.\-]*/[\w.\-]+$")
 
@@ -96,28 +96,6 @@ SPECS: dict[str, ModelSpec] = {
 """The supported refinement models, by :attr:`~animus3d_train.refine.config.RefineConfig.model`."""
 
 
-def _weight_names(stem: str, variant: str) -> list[str]:
-    name = f"{stem}.{variant}.safetensors" if variant else f"{stem}.safetensors"
-    index = f"{stem}.safetensors.index.{variant}.json" if variant else f"{stem}.safetensors.index.json"
-    return [name, index]
-
-
-def _weights_problem(folder: Path, stem: str, variant: str) -> str | None:
-    names = _weight_names(stem, variant)
-    if any((folder / n).is_file() for n in names):
-        return None
-    pickles = sorted(p.name for p in folder.glob(f"{stem}*.bin"))
-    others = sorted(p.name for p in folder.glob(f"{stem}*.safetensors*"))
-    if pickles and not others:
-        return (
-            f"no {names[0]}, only PyTorch pickle weights ({', '.join(pickles)}); animus3d loads safetensors only "
-            "(a pickle can run code): download the .safetensors files of the model"
-        )
-    if others:
-        return f"no {names[0]} (found {', '.join(others)}: pass the matching variant, e.g. fp16)"
-    return f"no {names[0]}"
-
-
 def check_weights_folder(root: Path, variant: str = "") -> list[str]:
     """Every problem of a local weights folder, one line each (empty when complete).
 
@@ -139,7 +117,7 @@ def check_weights_folder(root: Path, variant: str = "") -> list[str]:
             continue
         if not (folder / "config.json").is_file():
             problems.append(f"{part}/config.json: missing")
-        why = _weights_problem(folder, stem, variant)
+        why = weights_problem(folder, stem, variant, others_glob="*.safetensors*", variant_hint="variant")
         if why is not None:
             problems.append(f"{part}/: {why}")
     tok = root / "tokenizer"

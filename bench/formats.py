@@ -22,11 +22,14 @@ Like with like:
   gsply is JIT-compiled by numba: one small call of each gsply function runs before anything is
   timed (its time, the compile or the load from numba's cache, is printed), and the warm-up rounds
   come on top. gsply's numba kernels run on every core (``parallel=True``); ours run on one.
-  ``load`` also hashes the file (SHA-256, for ``metadata.provenance``): ``load`` with the hash
-  skipped (``animus3d_io.provenance.file_sha256`` stubbed for that case only) is shown beside it.
+  ``load`` also hashes the file (BLAKE3, for ``metadata.provenance``): ``load`` with the hash
+  skipped (``animus3d_io.provenance.file_source_digest`` stubbed for that case only) is shown beside it.
   The floors are the durable raw write of the file's bytes (``durable_write``) and ``np.fromfile``.
   gsply writes a compressed PLY in the splats' own order; ``save`` sorts them along the Morton curve
   first (as splat-transform does), so ``save(..., order="keep")`` is shown too: that is the like for like.
+- **As whole processes** against gsply, for the formats it reads: ``python -c "animus3d_io.load(path)"``
+  against a fresh interpreter that imports gsply, reads and activates (numba's kernels then load from
+  gsply's cache). That is what a one-off read from a command or a DCC script costs.
 - **As whole processes** against splat-transform's CLI, a node process: write is PLY → format
   (``python -m animus3d_io --quiet convert in.ply out.X`` against ``node cli.mjs -q -w [-g cpu]
   in.ply out.X``), read is format → nothing (``python -c "animus3d_io.load(path)"`` against ``node
@@ -270,13 +273,13 @@ def gsply_warmup(gsply: Any, kinds: set[str], folder: Path) -> dict[str, float]:
 # ------------------------------------------------------------------------------------------------ ours
 @contextlib.contextmanager
 def no_file_hash() -> Iterator[None]:
-    """``animus3d_io.provenance.file_sha256`` stubbed (for the "hash skipped" case only)."""
-    real = provenance_module.file_sha256
-    provenance_module.file_sha256 = lambda path: "0" * 64  # type: ignore[assignment]
+    """``animus3d_io.provenance.file_source_digest`` stubbed (for the "hash skipped" case only)."""
+    real = provenance_module.file_source_digest
+    provenance_module.file_source_digest = lambda path: "0" * 64  # type: ignore[assignment]
     try:
         yield
     finally:
-        provenance_module.file_sha256 = real  # type: ignore[assignment]
+        provenance_module.file_source_digest = real  # type: ignore[assignment]
 
 
 def load_without_hash(path: Path) -> SplatAsset:
@@ -358,7 +361,7 @@ def bench_format(case: FormatCase, asset: SplatAsset, tmp: Path, args: Any, tool
         "ours": lambda: animus3d_io.load(ours),
         "ours_nohash": lambda: load_without_hash(ours),
     }
-    labels = {"floor": "raw np.fromfile (floor)", "ours": "animus3d_io.load", "ours_nohash": "  load, SHA-256 skipped"}
+    labels = {"floor": "raw np.fromfile (floor)", "ours": "animus3d_io.load", "ours_nohash": "  load, hash skipped"}
     if g_read is not None:
         gsply_reader = g_read
         reads["gsply"] = lambda: gsply_reader(ours)
@@ -375,7 +378,27 @@ def bench_format(case: FormatCase, asset: SplatAsset, tmp: Path, args: Any, tool
         result["zstd_levels"] = spz_levels(asset, tmp, args)
     if tools.get("st") and not args.no_processes:
         result.update(st_groups(case, asset, ours, tmp, args, tools))
+    if g_read is not None and not args.no_processes:
+        result["process_read_gsply"] = gsply_process_read(case, ours, args)
     return result
+
+
+GSPLY_SNIPPET = (
+    "import sys, gsply; r = gsply.read_spz if sys.argv[1].endswith('.spz') else gsply.plyread; "
+    "gsply.apply_pre_activations(r(sys.argv[1]), inplace=True)"
+)
+
+
+def gsply_process_read(case: FormatCase, ours: Path, args: Any) -> dict[str, Any]:
+    """A one-off read as a command would make it: a fresh interpreter that imports, reads and activates (gsply's
+    numba kernels load from its cache: the warm-up compiled them), against ``python -c "animus3d_io.load(p)"``."""
+    procs = {
+        "ours": Process(python("-c", LOAD_SNIPPET, str(ours)), CHILD_ENV),
+        "gsply": Process(python("-c", GSPLY_SNIPPET, str(ours)), CHILD_ENV),
+    }
+    labels = {"ours": "python -c 'animus3d_io.load(path)'", "gsply": "python -c 'gsply read + activation'"}
+    t = run_group(f"{case.name} → nothing (read), whole processes, against gsply", procs, labels, "gsply", args)
+    return summary(t, "gsply")
 
 
 def spz_levels(asset: SplatAsset, tmp: Path, args: Any) -> dict[str, Any]:
@@ -460,10 +483,12 @@ def table(results: list[dict[str, Any]]) -> None:  # noqa: C901
         gr = res["read"]["ours"].get("ratio") if res["read"]["ours"].get("baseline") == "gsply_act" else None
         sw = res.get("process_write", {}).get("ours", {}).get("ratio")
         sr = res.get("process_read", {}).get("ours", {}).get("ratio")
+        gp = res.get("process_read_gsply", {}).get("ours", {}).get("ratio")
         f = lambda x: "     —" if x is None else f"{x:6.2f}"  # noqa: E731
         print(
             f"{res['format']:16s} {res['size_bytes']['ours'] / 1e6:8.1f} {w:8.3f} {r:7.3f} |          {f(gw)} "
             f"{f(gr)} |                    {f(sw)} {f(sr)}"
+            + ("" if gp is None else f" | read vs gsply, whole process: {gp:.2f}")
         )
     for res in results:
         keep = res["write"].get("ours_keep")

@@ -4,11 +4,11 @@ local folders."""
 
 from __future__ import annotations
 
-import hashlib
 import subprocess
 import sys
 from pathlib import Path
 
+import blake3
 import numpy as np
 import pytest
 from plyfile import PlyData, PlyElement
@@ -78,10 +78,10 @@ def test_outputs_record_the_input_s_name_and_hash_not_its_folder(tmp_path: Path,
     provenance = animus3d_io.load(out).metadata.provenance
     if suffix == ".ply":  # a PLY records no provenance of ours: the reader describes the file itself
         assert provenance["source"] == "out.ply"
-        assert provenance["source_sha256"] == hashlib.sha256(out.read_bytes()).hexdigest()
+        assert provenance["source_blake3"] == blake3.blake3(out.read_bytes()).hexdigest()
     else:
         assert provenance["source"] == "inf.ply"
-        assert provenance["source_sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()
+        assert provenance["source_blake3"] == blake3.blake3(source.read_bytes()).hexdigest()
 
 
 def test_reprs_are_one_short_line() -> None:

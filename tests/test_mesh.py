@@ -311,7 +311,7 @@ def test_round_trip_through_a_file_trimesh_writes(tmp_path, suffix):
     np.testing.assert_allclose(from_file.splats.means, in_memory.splats.means, atol=1e-6)  # same faces, same order
     np.testing.assert_allclose(from_file.splats.sh, in_memory.splats.sh, atol=1e-5)
     prov = from_file.metadata.provenance
-    assert prov["source"] == path.name and len(prov["source_sha256"]) == 64 and str(tmp_path) not in str(prov)
+    assert prov["source"] == path.name and len(prov["source_blake3"]) == 64 and str(tmp_path) not in str(prov)
     assert prov["format"] == "mesh" and prov["mesh_format"] == suffix[1:]
     assert prov["sampling"]["n_splats"] == 700 and prov["sampling"]["seed"] == 4
     assert from_file.metadata.frame.code == "RUB"

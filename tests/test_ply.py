@@ -4,13 +4,13 @@ metadata comments, extras, endpoints and atomic saves."""
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import subprocess
 import tempfile
 import warnings
 from pathlib import Path
 
+import blake3
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -108,7 +108,7 @@ def test_mipsplatting_donut_loads_validates_and_round_trips(donut_ply: Path, tmp
     assert asset.metadata.frame.code == "RDF" and asset.metadata.provenance["format"] == "ply"
     # the file's name and a hash of its bytes, never the local path (outputs are shared)
     assert asset.metadata.provenance["source"] == donut_ply.name
-    assert asset.metadata.provenance["source_sha256"] == hashlib.sha256(donut_ply.read_bytes()).hexdigest()
+    assert asset.metadata.provenance["source_blake3"] == blake3.blake3(donut_ply.read_bytes()).hexdigest()
     assert str(donut_ply.parent) not in json.dumps(asset.metadata.provenance)
     assert validate(asset) == [] and ply.validate_file(donut_ply) == []
     raw = PlyData.read(str(donut_ply))["vertex"].data

@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..errors import Animus3DError
-from ..provenance import known_sha256, settled_identity
 from .hashing import fingerprint
 from .ledger import utc_now
 from .plan import checkpoint_step
@@ -142,12 +141,8 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
                 source = Path(payload["input"])
                 if not source.exists():
                     raise FileNotFoundError(f"{source}: no such file or folder")
-                before = settled_identity(source) if source.is_file() else None
-                input_print = fingerprint(source)
-                result["input"] = input_print.to_json()
-                same = before is not None and settled_identity(source) == before  # unchanged while hashed
-                with known_sha256(before if same else None, input_print.sha256):  # the reader's hash is this one
-                    _run_op(payload, out, result)
+                result["input"] = fingerprint(source).to_json()
+                _run_op(payload, out, result)
                 missing = [o["text"] for o in payload["outputs"] if not Path(o["path"]).exists()]
                 if missing:
                     raise Animus3DError(f"the job ended without writing {missing}")

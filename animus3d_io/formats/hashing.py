@@ -1,10 +1,9 @@
-"""The source record of a file being read (its name and SHA-256), hashed in a second thread meanwhile.
+"""The source record of a file being read (its name and digest), hashed in a second thread meanwhile.
 
-Every reader records ``{"source": name, "source_sha256": hex}`` (:func:`animus3d_io.provenance.source_record`).
-Hashing runs at a few hundred MB/s, as long as decoding a large PLY, so the readers start it in a thread
-as soon as the file's header has been checked and collect it when the splats are decoded: ``hashlib``
-releases the GIL while it hashes, so on two cores or more the hash costs no extra time beyond the longer
-of the two. The record is the same as computing it afterwards.
+Every reader records ``{"source": name, "source_blake3": hex}`` (:func:`animus3d_io.provenance.source_record`).
+The readers start the hash in a thread as soon as the file's header has been checked and collect it when the
+splats are decoded: ``blake3`` and ``hashlib`` release the GIL while they hash, so on two cores or more the
+hash costs no time beyond the longer of the two. The record is the same as computing it afterwards.
 
 A read that fails after the hash started leaves the thread to finish hashing on its own (its result is
 dropped); it holds the file open until then.

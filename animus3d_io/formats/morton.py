@@ -3,7 +3,13 @@
 A PlayCanvas compressed PLY quantises each run of 256 splats against that run's bounds, so
 splats that are near each other in the file must be near each other in space; a SOG's WebP
 images compress better for the same reason. Both writers (``order="morton"``) sort by the
-63-bit Morton code of the positions quantised to 21 bits per axis over their bounding box.
+Morton code of the positions quantised over their bounding box, ties in input order.
+
+The sort packs each splat's index into the low bits of its 64-bit key, so one plain sort of the keys
+gives the order, ties broken by index (a stable order), about ten times as fast as a stable argsort of
+the codes: the code then keeps ``⌊(64 − index bits) / 3⌋`` bits per axis (at most 21): 14 for up to 2²¹
+splats, 13 up to 2²⁴. That is 8,192 cells or more along the longest axis, far finer than the 256-splat
+runs that the order is for.
 """
 
 from __future__ import annotations
@@ -11,36 +17,73 @@ from __future__ import annotations
 import numpy as np
 
 BITS = 21
-"""Bits per axis of the quantised position (3 × 21 = 63 bits per code)."""
+"""The most bits per axis of the quantised position (3 × 21 = 63 bits per code)."""
+
+_CHUNK_BITS = 11
+"""Bits of one axis spread per table lookup (two lookups cover 21 bits)."""
+
+
+def _spread_table() -> np.ndarray:
+    """``[2048]`` uint64: each 11-bit value with bit i moved to bit 3i."""
+    v = np.arange(1 << _CHUNK_BITS, dtype=np.uint64)
+    out = np.zeros_like(v)
+    for i in range(_CHUNK_BITS):
+        out |= ((v >> np.uint64(i)) & np.uint64(1)) << np.uint64(3 * i)
+    return out
+
+
+_SPREAD = _spread_table()
 
 
 def _spread(v: np.ndarray) -> np.ndarray:
     """The 21 low bits of each value moved to every third bit of a uint64 (bit i → bit 3i)."""
-    x = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    x = (x | (x << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
-    x = (x | (x << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
-    x = (x | (x << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
-    x = (x | (x << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
-    x = (x | (x << np.uint64(2))) & np.uint64(0x1249249249249249)
-    return x
+    x = np.asarray(v).astype(np.intp) & ((1 << BITS) - 1)
+    low = _SPREAD[x & ((1 << _CHUNK_BITS) - 1)]
+    low |= _SPREAD[x >> _CHUNK_BITS] << np.uint64(3 * _CHUNK_BITS)
+    return low
 
 
-def morton_codes(points: np.ndarray) -> np.ndarray:
-    """``[N]`` uint64 Morton codes of ``points`` ``[N, 3]`` (finite), over their bounding box.
+def bits_per_axis(count: int) -> int:
+    """Bits per axis of the code that :func:`morton_order` sorts ``count`` splats by (index bits left free)."""
+    index_bits = max(1, (max(count, 1) - 1).bit_length())
+    return min(BITS, (64 - index_bits) // 3)
+
+
+def morton_codes(points: np.ndarray, bits: int = BITS) -> np.ndarray:
+    """``[N]`` uint64 Morton codes of ``points`` ``[N, 3]`` (finite) quantised to ``bits`` (1..21) bits per axis
+    over their bounding box; x in the lowest bit of each triple.
 
     An axis of zero extent contributes zeros.
     """
-    p = np.asarray(points, np.float64)
-    if p.shape[0] == 0:
-        return np.zeros(0, np.uint64)
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    extent = hi - lo
-    steps = (1 << BITS) - 1
-    scale = np.where(extent > 0, steps / np.where(extent > 0, extent, 1.0), 0.0)
-    q = np.clip(np.floor((p - lo) * scale), 0, steps).astype(np.uint64)
-    return _spread(q[:, 0]) | (_spread(q[:, 1]) << np.uint64(1)) | (_spread(q[:, 2]) << np.uint64(2))
+    if not 1 <= bits <= BITS:
+        raise ValueError(f"bits per axis must be 1..{BITS}, got {bits}")
+    points = np.asarray(points)
+    code = np.zeros(points.shape[0], np.uint64)
+    if points.shape[0] == 0:
+        return code
+    steps = (1 << bits) - 1
+    for axis in range(3):
+        q = points[:, axis].astype(np.float64)  # one column at a time: min(axis=0) of [N, 3] is slow
+        lo, extent = q.min(), q.max() - q.min()
+        if not extent > 0:
+            continue
+        q -= lo
+        q *= steps / extent
+        np.floor(q, out=q)
+        np.clip(q, 0, steps, out=q)
+        code |= _spread(q) << np.uint64(axis)
+    return code
 
 
 def morton_order(points: np.ndarray) -> np.ndarray:
-    """``[N]`` int64 permutation that sorts ``points`` ``[N, 3]`` along the Morton curve (stable for ties)."""
-    return np.argsort(morton_codes(points), kind="stable").astype(np.int64)
+    """``[N]`` int64 permutation that sorts ``points`` ``[N, 3]`` along the Morton curve, ties in input order.
+
+    The code has :func:`bits_per_axis` ``(N)`` bits per axis; its key is ``code << index bits | index``.
+    """
+    n = np.asarray(points).shape[0]
+    index_bits = max(1, (max(n, 1) - 1).bit_length())
+    keys = morton_codes(points, bits_per_axis(n)) << np.uint64(index_bits)
+    keys |= np.arange(n, dtype=np.uint64)
+    keys.sort()
+    keys &= np.uint64((1 << index_bits) - 1)
+    return keys.astype(np.int64)

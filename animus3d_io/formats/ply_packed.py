@@ -585,11 +585,15 @@ def _encode_block(
         ``(chunk bounds [c, 18] float32, clamped log σ count, clamped SH count)``.
     """
     m = words.shape[0]
-    means = splats.means[pick].astype(np.float64)
-    log_sigma = log_scale(splats.scales[pick]).astype(np.float64)
+
+    def rows(values: np.ndarray) -> np.ndarray:  # np.take gathers rows faster than fancy indexing
+        return values[pick] if isinstance(pick, slice) else np.take(values, pick, axis=0)
+
+    means = rows(splats.means).astype(np.float64)
+    log_sigma = log_scale(rows(splats.scales)).astype(np.float64)
     clamped_scales = int(np.count_nonzero(np.abs(log_sigma) > LOG_SCALE_LIMIT))
     np.clip(log_sigma, -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT, out=log_sigma)
-    sh = splats.sh[pick]  # [m, K, 3] float32, in file order
+    sh = rows(splats.sh)  # [m, K, 3] float32, in file order
     rgb = sh[:, 0, :].astype(np.float64) * SH_C0 + 0.5
     columns: list[np.ndarray] = []
     for slot, values in ((0, means), (2, log_sigma)):
@@ -598,14 +602,14 @@ def _encode_block(
         columns += [lo, hi]
     lo, hi, t = _bounds_and_fractions(rgb)
     columns += [lo, hi]
-    alpha = _pack_unorm(splats.opacities[pick].astype(np.float64), 8)
+    alpha = _pack_unorm(rows(splats.opacities).astype(np.float64), 8)
     words[:, 3] = (
         (_pack_unorm(t[:, 0], 8) << np.uint32(24))
         | (_pack_unorm(t[:, 1], 8) << np.uint32(16))
         | (_pack_unorm(t[:, 2], 8) << np.uint32(8))
         | alpha
     )
-    words[:, 1] = pack_rotation(splats.quats[pick])
+    words[:, 1] = pack_rotation(rows(splats.quats))
     rest = sh[:, 1:, :].transpose(0, 2, 1).reshape(m, -1)  # channel-major f_rest, float32 (a copy)
     clamped_sh = int(np.count_nonzero(np.abs(rest) > SH_LIMIT))
     rest *= np.float32(32.0)  # (v/8 + ½)·256, truncated, in float32 as splat-transform does

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import warnings
 import zlib
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +38,17 @@ from ..transforms import convert_frame
 from . import spz_codec as codec
 from .hashing import source_record_later
 from .losses import Losses
-from .spz_container import FLAG_ANTIALIASED, GZIP_MAGIC, MAGIC, Container, Header, block_sizes, build, parse
+from .spz_container import (
+    FLAG_ANTIALIASED,
+    GZIP_MAGIC,
+    MAGIC,
+    STREAM_WORKERS,
+    Container,
+    Header,
+    block_sizes,
+    build,
+    parse,
+)
 from .spz_options import SpzReadOptions, SpzWriteOptions
 from .spz_records import COORDINATE_SYSTEMS, DEFAULT_FRAME, coordinate_system_record, interpret, units_record
 
@@ -64,35 +74,45 @@ def sniff(head: bytes, path: Path) -> bool:
     return len(first) < 4 or first == MAGIC  # undecided within the first 64 KiB: let the reader say
 
 
-def decode_splats(container: Container) -> tuple[Splats, list[str]]:
+def decode_splats(container: Container, executor: Executor | None = None) -> tuple[Splats, list[str]]:
     """The splats of a parsed SPZ file and the notes for warnings (band 4 dropped, overfull rotations).
 
-    The blocks are decoded in threads (numpy releases the GIL), the SH in row ranges of their own.
+    The blocks are decoded in threads (numpy releases the GIL), the SH in row ranges of their own. With the
+    ``executor`` that :func:`~animus3d_io.formats.spz_container.parse` inflates the streams on, each block is
+    decoded as soon as its stream is inflated, while the others still inflate (the decoding tasks are queued
+    behind every stream, so none waits for a stream that no thread has taken).
     """
-    h, b = container.header, container.blocks
+    h = container.header
     n, notes = h.num_points, []
     kept = min(h.sh_degree, 3)
     sh = np.empty((n, codec.SH_DIMS[kept] + 1, 3), np.float32)  # filled in place: no concatenation
-    rest = np.asarray(b["sh"], np.uint8).reshape(n, 3 * codec.SH_DIMS[h.sh_degree]) if h.sh_degree > 0 else None
 
     def sh_rows(start: int, stop: int) -> None:
-        codec.decode_colors(b["colors"][3 * start : 3 * stop], out=sh[start:stop, 0, :])
-        if rest is None:
+        codec.decode_colors(container.block("colors")[3 * start : 3 * stop], out=sh[start:stop, 0, :])
+        if h.sh_degree == 0:
             return
+        rest = np.asarray(container.block("sh"), np.uint8).reshape(n, 3 * codec.SH_DIMS[h.sh_degree])
         if h.sh_degree == 4:
             sh[start:stop, 1:, :] = codec.decode_sh(rest[start:stop], stop - start, 4)[:, : codec.SH_DIMS[3]]
         else:
             codec.decode_sh(rest[start:stop], stop - start, h.sh_degree, out=sh[start:stop, 1:, :])
 
+    rotation_codec = codec.decode_rotations_v2 if h.version == 2 else codec.decode_rotations
     share = -(-n // codec.THREADS) or 1
-    with ThreadPoolExecutor(codec.THREADS) as pool:
-        rotations = pool.submit(codec.decode_rotations_v2 if h.version == 2 else codec.decode_rotations, b["rotations"])
-        means = pool.submit(codec.decode_positions, b["positions"], h.fractional_bits)
+    pool = executor or ThreadPoolExecutor(codec.THREADS)
+    try:
+        rotations = pool.submit(lambda: rotation_codec(container.block("rotations")))
+        means = pool.submit(lambda: codec.decode_positions(container.block("positions"), h.fractional_bits))
         parts = [pool.submit(sh_rows, a, min(a + share, n)) for a in range(0, n, share)]
-        scales, alphas = codec.decode_scales(b["scales"]), codec.decode_alphas(b["alphas"])
+        scales = codec.decode_scales(container.block("scales"))
+        alphas = codec.decode_alphas(container.block("alphas"))
         for part in parts:
             part.result()
         quats, overfull = rotations.result()
+        positions = means.result()
+    finally:
+        if executor is None:
+            pool.shutdown()
     if overfull.any():
         rows = np.flatnonzero(overfull)
         notes.append(
@@ -104,7 +124,7 @@ def decode_splats(container: Container) -> tuple[Splats, list[str]]:
             f"SH degree 4: the 9 band-4 coefficients per colour channel are dropped (the asset holds degree 3 "
             f"at most), {27 * n} values in all"
         )
-    splats = Splats(means=means.result(), quats=quats, scales=scales, opacities=alphas, sh=sh)
+    splats = Splats(means=positions, quats=quats, scales=scales, opacities=alphas, sh=sh)
     return splats, notes
 
 
@@ -129,9 +149,14 @@ def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None)
     opts = SpzReadOptions.parse({"assume_frame": assume_frame}, path=path)
     data = path.read_bytes()
     record = source_record_later(path)  # hashed while the streams are inflated and decoded
-    container = parse(data, path)
-    meaning = interpret(container.records, path, frame_given=opts.assume_frame is not None)
-    splats, notes = decode_splats(container)
+    with ThreadPoolExecutor(STREAM_WORKERS) as pool:  # streams inflate while the blocks already here decode
+        container = parse(data, path, pool)
+        try:
+            meaning = interpret(container.records, path, frame_given=opts.assume_frame is not None)
+            splats, notes = decode_splats(container, pool)
+        except BaseException:
+            container.settle()  # a stream that does not inflate is the error to report, the first in file order
+            raise
     frame = opts.assume_frame or as_frame(meaning.frame or DEFAULT_FRAME)
     if opts.assume_frame is not None and meaning.frame not in (None, frame.code):
         notes.append(f"the file's coordinate-system record says {meaning.frame}; assume_frame={frame.code} is used")

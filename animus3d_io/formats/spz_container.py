@@ -22,7 +22,7 @@ from __future__ import annotations
 import gzip
 import struct
 import zlib
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -111,7 +111,8 @@ class Container:
 
     Attributes:
         header: the header.
-        blocks: ``{name: uint8 array}`` for each of :data:`BLOCKS` (empty for SH at degree 0).
+        blocks: ``{name: uint8 array}`` for each of :data:`BLOCKS` (empty for SH at degree 0); a
+            version-4 stream parsed with an executor is a ``Future`` of it until :meth:`block` waits for it.
         records: the extension records, in file order.
         sizes: ``{name: (compressed, uncompressed)}`` per stream (v4), or ``{"gzip": (…, …)}`` (v2–3).
         notes: what was ignored (trailing bytes, bytes the flags do not claim), for warnings.
@@ -122,6 +123,17 @@ class Container:
     records: list[ExtensionRecord] = field(default_factory=list)
     sizes: dict[str, tuple[int, int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    pending: list[Future[np.ndarray]] = field(default_factory=list)
+
+    def block(self, name: str) -> np.ndarray:
+        """Block ``name``'s bytes, waiting for its stream to be inflated if it is still pending."""
+        value = self.blocks[name]
+        return value.result() if isinstance(value, Future) else value
+
+    def settle(self) -> None:
+        """Wait for every pending stream, and raise the error of the first (in file order) that failed."""
+        for future in self.pending:
+            future.result()
 
 
 def block_sizes(version: int, num_points: int, sh_degree: int) -> list[tuple[str, int]]:
@@ -146,15 +158,23 @@ def zstandard_module() -> ModuleType:
 
 
 # ------------------------------------------------------------------------------------------------ read
-def parse(data: bytes, path: Path) -> Container:
+def parse(data: bytes, path: Path, executor: Executor | None = None) -> Container:
     """The header, blocks and extension records of an SPZ file's bytes.
+
+    Args:
+        data: the file's bytes.
+        path: the file, for messages.
+        executor: where a version-4 file's streams are inflated. With one, ``parse`` returns as soon as
+            they are submitted, and each block is a ``Future`` (:meth:`Container.block` waits for one, and
+            :meth:`Container.settle` raises the first stream's error), so a caller can decode one block while
+            the next is inflated. Without one, every stream is inflated before ``parse`` returns.
 
     Raises:
         FormatError: located (the file, the header field, the TOC entry, stream or record, the value).
         MissingDependencyError: a version-4 file and no ``zstandard``.
     """
     if data[:4] == MAGIC:
-        return _parse_ngsp(data, path)
+        return _parse_ngsp(data, path, executor)
     if data[:2] == GZIP_MAGIC:
         return _parse_legacy(data, path)
     raise FormatError(
@@ -195,7 +215,7 @@ def _check_fields(version: int, degree: int, bits: int, path: Path, element: str
         )
 
 
-def _parse_ngsp(data: bytes, path: Path) -> Container:
+def _parse_ngsp(data: bytes, path: Path, executor: Executor | None = None) -> Container:
     size = len(data)
     if size < NGSP_HEADER.size:
         raise FormatError(
@@ -289,8 +309,12 @@ def _parse_ngsp(data: bytes, path: Path) -> Container:
         name, start, compressed, nbytes = spans[i]
         return inflate_zstd(view[start : start + compressed], nbytes, path, f"stream {i} ({name}) at byte {start}")
 
-    with ThreadPoolExecutor(max(1, min(STREAM_WORKERS, len(spans)))) as pool:
-        blocks = list(pool.map(inflate, range(len(spans))))  # the first stream's error is raised first
+    if executor is not None:
+        out.pending = [executor.submit(inflate, i) for i in range(len(spans))]
+        blocks: list[np.ndarray | Future[np.ndarray]] = list(out.pending)
+    else:
+        with ThreadPoolExecutor(max(1, min(STREAM_WORKERS, len(spans)))) as pool:
+            blocks = list(pool.map(inflate, range(len(spans))))  # the first stream's error is raised first
     for (name, _, compressed, nbytes), block in zip(spans, blocks):
         out.blocks[name] = block
         out.sizes[name] = (compressed, nbytes)

@@ -49,7 +49,9 @@ def file_source_digest(path: Path) -> str:
     """Hex digest of the file's bytes under :func:`source_digest_key`'s algorithm (BLAKE3, else SHA-256)."""
     if _blake3 is None:
         return file_sha256(path)
-    return _digest_file(Path(path), _blake3.blake3())
+    digest = _blake3.blake3()
+    digest.update_mmap(Path(path))  # maps the file and hashes it without the GIL: no copies, no chunk loop
+    return digest.hexdigest()
 
 
 def source_record(path: Path, hashed: Path | None = None) -> dict[str, str]:

@@ -68,6 +68,8 @@ def test_the_digest_follows_the_bytes(tmp_path):
     path.write_bytes(b"x" * (3 * provenance.HASH_CHUNK + 4) + b"y")  # one byte differs, at the end
     assert provenance.file_source_digest(path) == _b3(path) != first
     assert provenance.file_sha256(path) == _sha(path)
+    path.write_bytes(b"")  # an empty file maps to nothing: still the digest of no bytes
+    assert provenance.file_source_digest(path) == blake3.blake3(b"").hexdigest()
 
 
 def test_a_batch_job_fingerprints_with_sha256_and_its_output_records_the_blake3(tmp_path):

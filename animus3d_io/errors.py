@@ -120,6 +120,10 @@ class UnknownFormatError(Animus3DError, ValueError):
     """No format in the table matches the file's bytes, its suffix or the requested name."""
 
 
+class AcceleratorError(Animus3DError, ValueError):
+    """An accelerator name that :mod:`animus3d_io.accel` does not know (from its API or ``$ANIMUS3D_ACCEL``)."""
+
+
 class MissingDependencyError(Animus3DError, ImportError):
     """A format's library is not installed; the message names the pip extra that brings it."""
 

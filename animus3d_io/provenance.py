@@ -15,13 +15,20 @@ are stored between runs and compared with what earlier versions wrote.
 from __future__ import annotations
 
 import hashlib
+import importlib
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-try:
-    import blake3 as _blake3
-except ImportError:  # pragma: no cover - blake3 is a dependency; a bare DCC Python may still lack it
-    _blake3 = None
+
+def _import_blake3() -> ModuleType | None:
+    try:
+        return importlib.import_module("blake3")
+    except ImportError:  # blake3 is a dependency; a bare DCC Python may still lack it
+        return None
+
+
+_blake3 = _import_blake3()
 
 HASH_CHUNK = 1 << 20
 """Bytes read per update of a chunked hash."""

@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.util
 import json
 import os
 import platform
@@ -282,6 +283,21 @@ def no_file_hash() -> Iterator[None]:
         provenance_module.file_source_digest = real  # type: ignore[assignment]
 
 
+def load_with_numba(path: Path) -> SplatAsset:
+    """``load`` with the opt-in numba accelerator (``animus3d_io.accel``), then back to numpy."""
+    from animus3d_io import accel
+
+    accel.set_accelerator("numba")
+    try:
+        return animus3d_io.load(path)
+    finally:
+        accel.set_accelerator("numpy")
+
+
+NUMBA_FORMATS = ("ply-compressed", "spz")
+"""The formats whose decoders have numba kernels."""
+
+
 def load_without_hash(path: Path) -> SplatAsset:
     with no_file_hash():
         return animus3d_io.load(path)
@@ -362,6 +378,9 @@ def bench_format(case: FormatCase, asset: SplatAsset, tmp: Path, args: Any, tool
         "ours_nohash": lambda: load_without_hash(ours),
     }
     labels = {"floor": "raw np.fromfile (floor)", "ours": "animus3d_io.load", "ours_nohash": "  load, hash skipped"}
+    if case.name in NUMBA_FORMATS and importlib.util.find_spec("numba") is not None:
+        reads["ours_numba"] = lambda: load_with_numba(ours)
+        labels["ours_numba"] = "  load, numba accelerator (opt-in)"
     if g_read is not None:
         gsply_reader = g_read
         reads["gsply"] = lambda: gsply_reader(ours)
@@ -490,6 +509,13 @@ def table(results: list[dict[str, Any]]) -> None:  # noqa: C901
             f"{f(gr)} |                    {f(sw)} {f(sr)}"
             + ("" if gp is None else f" | read vs gsply, whole process: {gp:.2f}")
         )
+    for res in results:
+        fast = res["read"].get("ours_numba")
+        if fast and fast.get("baseline") == "gsply_act":
+            print(
+                f"{res['format']}: load with the numba accelerator (opt-in): {fast['median_s']:.3f} s, "
+                f"{fast['ratio']:.2f}× gsply read + activation"
+            )
     for res in results:
         keep = res["write"].get("ours_keep")
         if keep and keep.get("baseline") == "gsply_durable":

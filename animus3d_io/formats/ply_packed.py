@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..accel import kernel_lock, kernels
 from ..activations import SH_C0, log_scale
 from ..errors import FormatError, Problem
 from ..splats import Splats
@@ -416,6 +417,26 @@ def read_splats(path: str | Path, header: PlyHeader) -> Splats:
         opacities=np.empty(n, np.float32),
         sh=np.zeros((n, k, 3), np.float32),
     )
+    fast = kernels("ply_packed_kernel")
+    if fast is not None:  # the opt-in numba kernel: the same arrays in one pass
+        packed = [np.ascontiguousarray(words[name], np.uint32) for name in PACKED]
+        from ..validate import QUAT_NORM_TOLERANCE
+
+        with kernel_lock:
+            overflowed, not_unit = fast.decode(
+                *packed,
+                np.ascontiguousarray(np.stack([bounds[name] for name in names], axis=1)),
+                layout.color_bounds,
+                np.ascontiguousarray(rest if rest is not None else np.zeros((n, 0), np.uint8), np.uint8),
+                SH_C0,
+                QUAT_NORM_TOLERANCE,
+                out.means, out.quats, out.scales, out.opacities, out.sh,
+            )  # fmt: skip
+        if overflowed:
+            raise _value_error(path, words, groups)
+        if not not_unit:  # as unit_quats would return them: every norm within the tolerance
+            return out
+        return out.replace(quats=unit_quats(out.quats, path=path, element=ELEMENT, attribute="packed_rotation"))
     blocks = [slice(start, min(start + DECODE_ROWS, n)) for start in range(0, n, DECODE_ROWS)]
     with ThreadPoolExecutor(THREADS) as pool:
         decoded = list(pool.map(lambda rows: _decode_block(out, rows, words, groups, rest), blocks))

@@ -25,10 +25,12 @@ import warnings
 import zlib
 from concurrent.futures import Executor, ThreadPoolExecutor
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
+from ..accel import kernel_lock, kernels
 from ..asset import Metadata, SplatAsset
 from ..atomic import Stage
 from ..errors import FormatError, Problem
@@ -80,12 +82,61 @@ def decode_splats(container: Container, executor: Executor | None = None) -> tup
     The blocks are decoded in threads (numpy releases the GIL), the SH in row ranges of their own. With the
     ``executor`` that :func:`~animus3d_io.formats.spz_container.parse` inflates the streams on, each block is
     decoded as soon as its stream is inflated, while the others still inflate (the decoding tasks are queued
-    behind every stream, so none waits for a stream that no thread has taken).
+    behind every stream, so none waits for a stream that no thread has taken). With the numba accelerator
+    (:mod:`animus3d_io.accel`), versions 3 and 4 are decoded by one kernel once every stream is inflated.
     """
     h = container.header
     n, notes = h.num_points, []
-    kept = min(h.sh_degree, 3)
-    sh = np.empty((n, codec.SH_DIMS[kept] + 1, 3), np.float32)  # filled in place: no concatenation
+    fast = kernels("spz_kernel") if h.version != 2 else None
+    splats, overfull = _decode_numba(container, fast) if fast is not None else _decode_numpy(container, executor)
+    if overfull.any():
+        rows = np.flatnonzero(overfull)
+        notes.append(
+            f"rotations: {rows.size} splat(s) (first: splat {int(rows[0])}) store components whose squares sum "
+            "above 1, which no writer makes; their derived component is taken as 0 and the quaternion normalised"
+        )
+    if h.sh_degree == 4:
+        notes.append(
+            f"SH degree 4: the 9 band-4 coefficients per colour channel are dropped (the asset holds degree 3 "
+            f"at most), {27 * n} values in all"
+        )
+    return splats, notes
+
+
+def _empty_sh(container: Container) -> np.ndarray:
+    """``[N, K, 3]`` float32 for the SH the asset keeps (degree 4 is read as 3)."""
+    h = container.header
+    return np.empty((h.num_points, codec.SH_DIMS[min(h.sh_degree, 3)] + 1, 3), np.float32)
+
+
+def _decode_numba(container: Container, fast: ModuleType) -> tuple[Splats, np.ndarray]:
+    """Every block decoded by the numba kernel (versions 3 and 4), and the overfull-rotation mask ``[N]``."""
+    h = container.header
+    n = h.num_points
+    blocks = {name: np.ascontiguousarray(container.block(name), np.uint8) for name in container.blocks}
+    out = Splats(
+        means=np.empty((n, 3), np.float32),
+        quats=np.empty((n, 4), np.float32),
+        scales=np.empty((n, 3), np.float32),
+        opacities=np.empty(n, np.float32),
+        sh=_empty_sh(container),
+    )
+    with kernel_lock:
+        overfull = fast.decode(
+            blocks["positions"], h.fractional_bits, blocks["scales"], blocks["alphas"], blocks["colors"],
+            blocks["rotations"], blocks["sh"], codec.SH_DIMS[h.sh_degree],
+            codec._SCALE_LUT, codec._ALPHA_LUT, codec._COLOR_LUT,
+            out.means, out.quats, out.scales, out.opacities, out.sh,
+        )  # fmt: skip
+    mask = codec.decode_rotations(blocks["rotations"])[1] if overfull else np.zeros(n, bool)  # rows, for the note
+    return out, mask
+
+
+def _decode_numpy(container: Container, executor: Executor | None) -> tuple[Splats, np.ndarray]:
+    """Every block decoded by :mod:`~animus3d_io.formats.spz_codec`, and the overfull-rotation mask ``[N]``."""
+    h = container.header
+    n = h.num_points
+    sh = _empty_sh(container)  # filled in place: no concatenation
 
     def sh_rows(start: int, stop: int) -> None:
         codec.decode_colors(container.block("colors")[3 * start : 3 * stop], out=sh[start:stop, 0, :])
@@ -113,19 +164,7 @@ def decode_splats(container: Container, executor: Executor | None = None) -> tup
     finally:
         if executor is None:
             pool.shutdown()
-    if overfull.any():
-        rows = np.flatnonzero(overfull)
-        notes.append(
-            f"rotations: {rows.size} splat(s) (first: splat {int(rows[0])}) store components whose squares sum "
-            "above 1, which no writer makes; their derived component is taken as 0 and the quaternion normalised"
-        )
-    if h.sh_degree == 4:
-        notes.append(
-            f"SH degree 4: the 9 band-4 coefficients per colour channel are dropped (the asset holds degree 3 "
-            f"at most), {27 * n} values in all"
-        )
-    splats = Splats(means=positions, quats=quats, scales=scales, opacities=alphas, sh=sh)
-    return splats, notes
+    return Splats(means=positions, quats=quats, scales=scales, opacities=alphas, sh=sh), overfull
 
 
 def read(path: str | Path, *, assume_frame: CoordinateFrame | str | None = None) -> SplatAsset:

@@ -119,7 +119,7 @@ class Container:
     """
 
     header: Header
-    blocks: dict[str, np.ndarray]
+    blocks: dict[str, np.ndarray | Future[np.ndarray]]
     records: list[ExtensionRecord] = field(default_factory=list)
     sizes: dict[str, tuple[int, int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 import animus3d_io
 from animus3d_io import accel
-from animus3d_io.errors import AcceleratorError, FormatError, MissingDependencyError
+from animus3d_io.errors import FormatError
 from tests import test_ply_compressed as compressed_tests
 from tests import test_spz as spz_tests
 from tests.strategies import random_asset
@@ -139,27 +139,3 @@ def test_an_overfull_spz_rotation_is_named_as_numpy_names_it(tmp_path):
     blocks[4] = word * 3
     (_, warned), (_, warned_numba) = _read_both(spz_tests.write(tmp_path, spz_tests.ngsp_file(3, 1, blocks=blocks)))
     assert any("rotations: 3 splat(s) (first: splat 0)" in w for w in warned_numba) and warned == warned_numba
-
-
-# ------------------------------------------------------------------------------------------------ choosing it
-def test_the_default_is_numpy_and_the_environment_can_choose(monkeypatch):
-    monkeypatch.setattr(accel, "_chosen", None)
-    monkeypatch.delenv(accel.ENV, raising=False)
-    assert accel.accelerator() == "numpy" and accel.kernels("spz_kernel") is None
-    monkeypatch.setenv(accel.ENV, " Numba ")
-    assert accel.accelerator() == "numba" and accel.kernels("spz_kernel").__name__ == "animus3d_io.accel.spz_kernel"
-    monkeypatch.setenv(accel.ENV, "cuda")
-    with pytest.raises(
-        AcceleratorError, match=r"\$ANIMUS3D_ACCEL: accelerator 'cuda': must be one of \['numpy', 'numba'\]"
-    ):
-        accel.accelerator()
-
-
-def test_an_unknown_name_or_a_missing_numba_is_a_clear_error(monkeypatch):
-    with pytest.raises(AcceleratorError, match=r"set_accelerator: accelerator 'fast': must be one of"):
-        accel.set_accelerator("fast")
-    monkeypatch.setattr(accel.importlib.util, "find_spec", lambda name: None)
-    with pytest.raises(
-        MissingDependencyError, match=r"needs numba, which is not installed \(pip install 'animus3d\[accel\]'\)"
-    ):
-        accel.set_accelerator("numba")

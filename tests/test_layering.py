@@ -16,6 +16,7 @@ for rules 1 to 3 too, but not for cycles: they never run.
 from __future__ import annotations
 
 import ast
+import importlib.util
 import subprocess
 import sys
 from collections.abc import Iterable, Iterator
@@ -305,8 +306,19 @@ def test_io_never_imports_torch_or_the_trainer(project):
 
 
 def test_every_io_module_imports_with_torch_and_the_trainer_blocked(project):
-    """Rule 1 at run time: import every animus3d_io module with the forbidden packages made unimportable."""
-    modules = sorted(m for m in project[0] if _in(m, ["animus3d_io"]) and not m.endswith("__main__"))
+    """Rule 1 at run time: import every animus3d_io module with the forbidden packages made unimportable.
+
+    The numba kernels (``animus3d_io.accel.*_kernel``) are numba source, imported only by ``accel.kernels``
+    after it checked that numba is there: without numba (the io-only venv) they are left out.
+    """
+    numba_missing = importlib.util.find_spec("numba") is None
+    modules = sorted(
+        m
+        for m in project[0]
+        if _in(m, ["animus3d_io"])
+        and not m.endswith("__main__")
+        and not (numba_missing and m.startswith("animus3d_io.accel.") and m.endswith("_kernel"))
+    )
     code = (
         "import importlib, sys\n"
         f"sys.modules.update(dict.fromkeys({list(IO_FORBIDDEN)!r}))\n"

@@ -509,20 +509,15 @@ def table(results: list[dict[str, Any]]) -> None:  # noqa: C901
             f"{f(gr)} |                    {f(sw)} {f(sr)}"
             + ("" if gp is None else f" | read vs gsply, whole process: {gp:.2f}")
         )
-    for res in results:
-        fast = res["read"].get("ours_numba")
-        if fast and fast.get("baseline") == "gsply_act":
-            print(
-                f"{res['format']}: load with the numba accelerator (opt-in): {fast['median_s']:.3f} s, "
-                f"{fast['ratio']:.2f}× gsply read + activation"
-            )
-    for res in results:
-        keep = res["write"].get("ours_keep")
-        if keep and keep.get("baseline") == "gsply_durable":
-            print(
-                f"{res['format']}: save(order='keep'), no Morton sort as gsply writes: {keep['median_s']:.3f} s, "
-                f"{keep['ratio']:.2f}× gsply durable"
-            )
+    notes = (  # (group, case, baseline, what the case is, what the baseline is)
+        ("read", "ours_numba", "gsply_act", "load with the numba accelerator (opt-in)", "gsply read + activation"),
+        ("write", "ours_keep", "gsply_durable", "save(order='keep'), no Morton sort as gsply writes", "gsply durable"),
+    )
+    for group, case, baseline, what, against in notes:
+        for res in results:
+            row = res[group].get(case)
+            if row and row.get("baseline") == baseline:
+                print(f"{res['format']}: {what}: {row['median_s']:.3f} s, {row['ratio']:.2f}× {against}")
 
 
 def main() -> None:

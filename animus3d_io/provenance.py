@@ -18,7 +18,6 @@ import hashlib
 import importlib
 from pathlib import Path
 from types import ModuleType
-from typing import Any
 
 
 def _import_blake3() -> ModuleType | None:
@@ -31,19 +30,16 @@ def _import_blake3() -> ModuleType | None:
 _blake3 = _import_blake3()
 
 HASH_CHUNK = 1 << 20
-"""Bytes read per update of a chunked hash."""
-
-
-def _digest_file(path: Path, digest: Any) -> str:
-    with open(path, "rb") as f:
-        while chunk := f.read(HASH_CHUNK):
-            digest.update(chunk)
-    return digest.hexdigest()
+"""Bytes read per update of :func:`file_sha256`."""
 
 
 def file_sha256(path: Path) -> str:
     """Hex SHA-256 of the file's bytes, read in chunks (the batch ledger's fingerprint)."""
-    return _digest_file(Path(path), hashlib.sha256())
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(HASH_CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def source_digest_key() -> str:
